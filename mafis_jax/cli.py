@@ -11,7 +11,7 @@ import sys
 
 # name -> ("module:function", one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "train": ("mafis_jax.train:main", "train MAFIS or BC offline/online on demonstrations"),
+    "train": ("mafis_jax.train_cli:main", "train MAFIS or BC offline/online on demonstrations"),
     "eval": ("mafis_jax.evaluate:main", "evaluate a run directory's policy, write eval.json"),
     "expert": ("mafis_jax.experts.cli:main_expert", "train an expert (PPO / MAPPO)"),
     "collect": ("mafis_jax.experts.cli:main_collect", "record expert demonstrations to HDF5"),

@@ -1,5 +1,7 @@
-"""Training of an imitation algorithm, offline or online: the compiled run, the host loop,
-``mafis train``.
+"""Training of an imitation algorithm, offline or online: the compiled run and the host loop.
+
+The ``mafis train`` command line is :mod:`mafis_jax.train_cli`; presets, algorithm choice
+and default data are :mod:`mafis_jax.presets`.
 
 Three layers, each built on the one before:
 
@@ -39,7 +41,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -48,7 +50,7 @@ from flax import struct
 
 from mafis_jax import buffers
 from mafis_jax import checkpoint as ckpt
-from mafis_jax.config import MafisConfig, OnlineConfig, RunConfig
+from mafis_jax.config import OnlineConfig, RunConfig
 from mafis_jax.logging import MetricsLogger, progress_bar
 
 __all__ = [
@@ -610,287 +612,20 @@ def run_training(
     )
 
 
-# ---------------------------------------------------------------------------------------
-# `mafis train`: preset -> data -> algo -> run_training -> summary
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
-PRESET_DIR = REPO_ROOT / "experiments" / "presets"
-DATA_DIR = REPO_ROOT / "experiments" / "data"
-DEMOS_CACHE = "demos.h5"
-
-
-def task_name(env_id: str) -> str:
-    """``"mpe/simple_spread"`` -> ``"mpe_simple_spread"`` (file names of presets and data)."""
-    return env_id.replace("/", "_")
-
-
-def load_preset(env_id: str):
-    """The :class:`~mafis_jax.config.Preset` in ``experiments/presets/<task>.py``.
-
-    Raises:
-        ValueError: no preset file for ``env_id`` (the message lists the presets).
-    """
-    import importlib.util
-
-    path = PRESET_DIR / f"{task_name(env_id)}.py"
-    if not path.is_file():
-        known = sorted(p.stem for p in PRESET_DIR.glob("*.py") if not p.stem.startswith("_"))
-        raise ValueError(f"no preset for task {env_id!r} ({path}); presets: {', '.join(known)}")
-    spec = importlib.util.spec_from_file_location(f"mafis_preset_{task_name(env_id)}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.PRESET
-
-
-def make_algo(method: str, mafis_cfg: MafisConfig, spec) -> tuple[Any, Any]:
-    """``(Algo, its config)`` for ``method`` from the (preset's) MAFIS config and the EnvSpec.
-
-    ``"mafis"`` uses ``mafis_cfg`` as is; ``"bc"`` is the behavioural-cloning baseline with
-    the same agent network, lr, batch and gradient clip (``bc_config_from_mafis``).
-    """
-    if method == "mafis":
-        from mafis_jax.algos.mafis import make_mafis
-
-        return make_mafis(mafis_cfg, spec), mafis_cfg
-    if method == "bc":
-        from mafis_jax.algos.bc import bc_config_from_mafis, make_bc
-
-        cfg = bc_config_from_mafis(mafis_cfg)
-        return make_bc(cfg, spec), cfg
-    raise ValueError(f"unknown method {method!r}; known: mafis, bc")
-
-
-def default_demonstrations(env, run_dir: Path, num_episodes: int, seed: int, say=print):
-    """The default data of a task: ``experiments/data/<task>.h5`` if shipped, else a scripted-
-    expert set made once and cached as ``run_dir/demos.h5``.
-
-    Returns:
-        ``(demos, meta, path)``.
-    Raises:
-        ValueError: no shipped file and no scripted policy for the env (pass ``--data``).
-    """
-    from mafis_jax.data import load_demonstrations_with_meta, make_meta, save_demonstrations
-
-    shipped = DATA_DIR / f"{task_name(env.id)}.h5"
-    if shipped.is_file():
-        demos, meta = load_demonstrations_with_meta(shipped, env)
-        return demos, meta, shipped
-    cached = run_dir / DEMOS_CACHE
-    if cached.is_file():
-        demos, meta = load_demonstrations_with_meta(cached, env)
-        return demos, meta, cached
-    from mafis_jax.data.synthetic import scripted_demonstrations
-
-    say(
-        f"no {shipped.relative_to(REPO_ROOT)}: recording {num_episodes} episodes of the scripted expert"
-    )
-    try:
-        demos = scripted_demonstrations(env, jax.random.key(10_000 + seed), num_episodes)
-    except ValueError as e:
-        raise ValueError(f"{e}; pass --data PATH (e.g. recorded with `mafis collect`)") from e
-    meta = make_meta(
-        env,
-        source="scripted",
-        seed=10_000 + seed,
-        expert_return_mean=float(demos.returns().mean()),
-        expert_return_std=float(demos.returns().std()),
-    )
-    save_demonstrations(cached, demos, meta)
-    return demos, meta, cached
-
-
-@dataclass(frozen=True, kw_only=True)
-class TrainArgs:
-    """Train MAFIS (or the BC baseline) offline on expert demonstrations (defaults: the task's preset).
-
-    With no arguments: MPE simple_spread, its shipped demonstrations (or a scripted-expert
-    set), the preset's quick CPU budget; prints the evaluation return beside the
-    demonstrations' return. `--profile paper` gives the paper's protocol.
-    """
-
-    method: Literal["mafis", "bc"] = "mafis"
-    """mafis, or bc: behavioural cloning with the same agent network, lr and batch (--algo.*)."""
-    mode: Literal["offline", "online"] = "offline"
-    """offline (demonstrations only), or online MAFIS: envs stepped inside the compiled run,
-    half of every batch from their replay (--online.*)."""
-    task: str = "mpe/simple_spread"
-    """Environment id (see `envs.registered()`); selects experiments/presets/<task>.py."""
-    data: Path | None = None
-    """Demonstrations HDF5 (default: experiments/data/<task>.h5, else scripted demos cached in the run dir)."""
-    updates: int | None = None
-    """Gradient updates per seed (default: the profile's run.num_updates)."""
-    seeds: int | None = None
-    """Seeds trained together in one vmapped program (default: the profile's)."""
-    out: Path | None = None
-    """Run directory (default: runs/<method>_<task>); an existing run with the same config resumes."""
-    profile: Literal["quick", "paper"] = "quick"
-    """Preset profile: quick (minutes on a CPU) or paper (Table 1's protocol)."""
-    overwrite: bool = False
-    """Delete an existing run directory first instead of resuming it."""
-    demo_episodes: int | None = None
-    """Scripted demonstrations to record when no data file is given (default: the preset's)."""
-    quiet: bool = False
-    """No progress bar."""
-    time_limit_s: float | None = None
-    """Stop (checkpointed) after the chunk that passes this many seconds; rerun to resume."""
-    algo: MafisConfig = MafisConfig()
-    """The algorithm's hyper-parameters (defaults: the preset's)."""
-    run: RunConfig = RunConfig()
-    """The run (defaults: the preset's profile; --updates/--seeds override it)."""
-    online: OnlineConfig = OnlineConfig()
-    """Online mode: envs, update frequency, replay capacity, warm-up (defaults: the preset's)."""
-
-
-def _parse(argv: list[str]) -> TrainArgs:
-    import argparse
-
-    import tyro
-
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--task", default=TrainArgs.task)
-    pre.add_argument("--profile", default=TrainArgs.profile)
-    known, _ = pre.parse_known_args(argv)
-    preset = load_preset(known.task)
-    algo_cfg, run_cfg = preset.profile(known.profile)
-    cls = TrainArgs
-    return tyro.cli(
-        cls,
-        default=cls(
-            task=known.task, profile=known.profile, algo=algo_cfg, run=run_cfg, online=preset.online
-        ),
-        args=argv,
-        prog="mafis train",
-    )
+# The task-level helpers moved to mafis_jax.presets and the CLI to mafis_jax.train_cli;
+# these names stay importable from here for existing scripts.
+from mafis_jax.presets import (  # noqa: E402, F401
+    DATA_DIR,
+    PRESET_DIR,
+    default_demonstrations,
+    load_preset,
+    make_algo,
+    task_name,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``mafis train``: see ``mafis train --help``."""
-    import dataclasses
-    import shutil
-    import sys
+    """``mafis train`` (see :mod:`mafis_jax.train_cli`)."""
+    from mafis_jax.train_cli import main as train_main
 
-    import mafis_jax
-    from envs import make
-    from mafis_jax.data import DemonstrationsError, load_demonstrations_with_meta
-    from mafis_jax.types import EnvSpec
-
-    try:
-        args = _parse(list(argv or []))
-    except ValueError as e:  # unknown task / profile
-        print(f"mafis train: {e}", file=sys.stderr)
-        return 2
-    overrides = {}
-    if args.updates is not None:
-        overrides["num_updates"] = args.updates
-    if args.seeds is not None:
-        overrides["num_seeds"] = args.seeds
-    run_cfg = dataclasses.replace(args.run, **overrides)
-    preset = load_preset(args.task)
-    if args.mode == "online" and args.method != "mafis":
-        print(f"mafis train: --mode online is MAFIS only (got --method {args.method})", file=sys.stderr)
-        return 2
-    mode_part = "online_" if args.mode == "online" else ""
-    run_dir = args.out or Path("runs") / f"{args.method}_{mode_part}{task_name(args.task)}"
-    if args.overwrite and run_dir.exists():
-        shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-
-    env = make(args.task, **preset.env_options)
-    try:
-        if args.data is not None:
-            demos, meta = load_demonstrations_with_meta(args.data, env)
-            data_path = args.data
-        else:
-            num_demo = args.demo_episodes or preset.num_demo_episodes
-            demos, meta, data_path = default_demonstrations(env, run_dir, num_demo, run_cfg.seed)
-    except DemonstrationsError as e:
-        print(f"mafis train: DemonstrationsError: {e}", file=sys.stderr)
-        return 2
-    spec = EnvSpec.from_env(env)
-    algo, algo_cfg = make_algo(args.method, args.algo, spec)
-    demo_returns = {
-        "return_mean": float(demos.returns().mean()),
-        "return_24_mean": float(demos.returns(24).mean()),
-    }
-    config = {
-        "algo": algo.name,
-        "env_id": env.id,
-        "env_options": dict(preset.env_options),
-        "algo_config": algo_cfg.to_dict(),
-        "spec": spec.to_dict(),
-        "version": mafis_jax.__version__,
-        "profile": args.profile,
-        **({"mode": "online", "online": args.online.to_dict()} if args.mode == "online" else {}),
-        "data": {
-            "path": str(data_path),
-            "num_episodes": demos.num_episodes,
-            "source": meta.get("source", meta.get("expert")),
-            **demo_returns,
-        },
-    }
-    print(
-        f"{args.method.upper()}{' (online)' if args.mode == 'online' else ''} on {env.id}: {run_cfg.num_updates} updates x "
-        f"{run_cfg.num_seeds} seed(s), {demos.num_episodes} demonstration episodes from {data_path} -> {run_dir}"
-    )
-    program = None
-    if args.mode == "online":
-        from mafis_jax.algos.mafis import make_explore_step
-
-        program = online_program(algo, make_explore_step(algo_cfg, spec), env, args.online)
-        o = args.online
-        print(
-            f"online: {o.num_envs} env(s) x {o.env_steps_per_update} steps per update "
-            f"({run_cfg.num_updates * o.transitions_per_update} transitions per seed), replay "
-            f"{o.buffer_capacity} {'episodes' if spec.is_discrete else 'transitions'}, "
-            f"{o.warmup_steps} random warm-up steps"
-        )
-    try:
-        result = run_training(
-            run_cfg,
-            algo,
-            demos,
-            run_dir,
-            config=config,
-            env=env,
-            quiet=args.quiet,
-            time_limit_s=args.time_limit_s,
-            program=program,
-        )
-    except (NonFiniteLossError, ConfigMismatchError) as e:
-        print(f"mafis train: {e}")
-        return 1
-    if not result.finished:
-        print(
-            f"stopped at update {result.num_updates} (--time-limit-s); rerun the same command to resume"
-        )
-        return 0
-    ev = result.evaluation
-    mpe = env.id.startswith("mpe/")
-
-    def returns(mean, mean_24, std=None):
-        text = f"{mean:.2f}" + (f" +- {std:.2f}" if std is not None else "")
-        text += f" (all {env.episode_length} steps)"
-        return text + (
-            f", {mean_24:.2f} (first 24 steps, the paper's MPE convention)" if mpe else ""
-        )
-
-    per_seed = ""
-    if ev["num_seeds"] > 1:
-        per_seed = (
-            " [per seed: " + ", ".join(f"{r:.2f}" for r in ev["per_seed"]["return_mean"]) + "]"
-        )
-    print(
-        f"evaluation ({ev['num_seeds']} seed(s) x {ev['episodes_per_seed']} episodes, after "
-        f"{result.num_updates} updates): return "
-        f"{returns(ev['return_mean'], ev['return_24_mean'], ev['return_std'])}{per_seed}\n"
-        f"demonstrations ({demos.num_episodes} episodes): return "
-        f"{returns(demo_returns['return_mean'], demo_returns['return_24_mean'])}\n"
-        f"run directory: {run_dir} (mafis eval {run_dir} --episodes 100)"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    import sys
-
-    sys.exit(main(sys.argv[1:]))
+    return train_main(argv)

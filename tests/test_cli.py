@@ -188,7 +188,7 @@ def test_diverging_run_stops_and_keeps_the_last_good_checkpoint(tmp_path, data_f
 
 def test_presets_cover_the_six_tasks():
     from envs import registered
-    from mafis_jax.train import load_preset
+    from mafis_jax.presets import load_preset
 
     for env_id in registered():
         preset = load_preset(env_id)

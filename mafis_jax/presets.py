@@ -1,0 +1,137 @@
+"""What a task trains with: its preset, its algorithm and its default demonstrations.
+
+``mafis train``, ``experiments/*.py`` and the notebook all start here:
+
+    preset = load_preset("mpe/simple_spread")          # a mafis_jax.config.Preset
+    algo_cfg, run_cfg = preset.profile("quick")         # or "paper"
+    algo, algo_cfg = make_algo("mafis", algo_cfg, EnvSpec.from_env(env))
+    demos, meta, path = default_demonstrations(env, run_dir, 100, seed=0)
+
+Presets come from ``experiments/presets/<task>.py`` (a module defining ``PRESET``) when the
+package runs from a checkout of the repository, so a researcher can edit or add a task's
+preset there. Without that folder (a non-editable install), the task family's factory in
+:mod:`mafis_jax.config` (``mpe_preset`` / ``mamujoco_preset``) gives the same preset for
+every registered MPE and MaMuJoCo task.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from typing import Any
+
+import jax
+
+from mafis_jax.config import MafisConfig, Preset, mamujoco_preset, mpe_preset
+
+__all__ = [
+    "REPO_ROOT",
+    "PRESET_DIR",
+    "DATA_DIR",
+    "task_name",
+    "load_preset",
+    "make_algo",
+    "default_demonstrations",
+]
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+PRESET_DIR = REPO_ROOT / "experiments" / "presets"
+DATA_DIR = REPO_ROOT / "experiments" / "data"
+DEMOS_CACHE = "demos.h5"
+
+FAMILY_PRESETS = {"mpe/": mpe_preset, "mamujoco/": mamujoco_preset}
+"""Env-id prefix -> the preset factory of that task family (the fallback of load_preset)."""
+
+
+def task_name(env_id: str) -> str:
+    """``"mpe/simple_spread"`` -> ``"mpe_simple_spread"`` (file names of presets and data)."""
+    return env_id.replace("/", "_")
+
+
+def load_preset(env_id: str) -> Preset:
+    """The :class:`~mafis_jax.config.Preset` of ``env_id``.
+
+    ``experiments/presets/<task>.py`` if it exists, else the task family's factory for a
+    registered MPE or MaMuJoCo id.
+
+    Raises:
+        ValueError: no preset for ``env_id`` (the message lists the known tasks).
+    """
+    path = PRESET_DIR / f"{task_name(env_id)}.py"
+    if path.is_file():
+        spec = importlib.util.spec_from_file_location(f"mafis_preset_{task_name(env_id)}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        if not isinstance(getattr(module, "PRESET", None), Preset):
+            raise ValueError(f"{path} must define PRESET = a mafis_jax.config.Preset")
+        return module.PRESET
+    import envs
+
+    registered = envs.registered()
+    for prefix, factory in FAMILY_PRESETS.items():
+        if env_id.startswith(prefix) and env_id in registered:
+            return factory(env_id)
+    files = sorted(p.stem for p in PRESET_DIR.glob("*.py") if not p.stem.startswith("_"))
+    known = sorted(
+        {*files, *(task_name(i) for i in registered if i.startswith(tuple(FAMILY_PRESETS)))}
+    )
+    raise ValueError(
+        f"no preset for task {env_id!r} ({path} does not exist); presets: {', '.join(known)}"
+    )
+
+
+def make_algo(method: str, mafis_cfg: MafisConfig, spec) -> tuple[Any, Any]:
+    """``(Algo, its config)`` for ``method`` from the (preset's) MAFIS config and the EnvSpec.
+
+    ``"mafis"`` uses ``mafis_cfg`` as is; ``"bc"`` is the behavioural-cloning baseline with
+    the same agent network, lr, batch and gradient clip (``bc_config_from_mafis``).
+    """
+    if method == "mafis":
+        from mafis_jax.algos.mafis import make_mafis
+
+        return make_mafis(mafis_cfg, spec), mafis_cfg
+    if method == "bc":
+        from mafis_jax.algos.bc import bc_config_from_mafis, make_bc
+
+        cfg = bc_config_from_mafis(mafis_cfg)
+        return make_bc(cfg, spec), cfg
+    raise ValueError(f"unknown method {method!r}; known: mafis, bc")
+
+
+def default_demonstrations(env, run_dir: Path, num_episodes: int, seed: int, say=print):
+    """The default data of a task: ``experiments/data/<task>.h5`` if shipped, else a scripted-
+    expert set made once and cached as ``run_dir/demos.h5``.
+
+    Returns:
+        ``(demos, meta, path)``.
+    Raises:
+        ValueError: no shipped file and no scripted policy for the env (pass ``--data``).
+    """
+    from mafis_jax.data import load_demonstrations_with_meta, make_meta, save_demonstrations
+
+    shipped = DATA_DIR / f"{task_name(env.id)}.h5"
+    if shipped.is_file():
+        demos, meta = load_demonstrations_with_meta(shipped, env)
+        return demos, meta, shipped
+    cached = Path(run_dir) / DEMOS_CACHE
+    if cached.is_file():
+        demos, meta = load_demonstrations_with_meta(cached, env)
+        return demos, meta, cached
+    from mafis_jax.data.synthetic import scripted_demonstrations
+
+    say(
+        f"no shipped {shipped.name} in {DATA_DIR}: recording {num_episodes} episodes of the scripted expert"
+    )
+    try:
+        demos = scripted_demonstrations(env, jax.random.key(10_000 + seed), num_episodes)
+    except ValueError as e:
+        raise ValueError(f"{e}; pass --data PATH (e.g. recorded with `mafis collect`)") from e
+    meta = make_meta(
+        env,
+        source="scripted",
+        seed=10_000 + seed,
+        expert_return_mean=float(demos.returns().mean()),
+        expert_return_std=float(demos.returns().std()),
+    )
+    save_demonstrations(cached, demos, meta)
+    return demos, meta, cached
