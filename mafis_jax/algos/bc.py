@@ -31,8 +31,7 @@ import optax
 from flax import struct
 
 from mafis_jax import losses
-from mafis_jax.algos import Algo
-from mafis_jax.algos.mafis import _abstract_demos, _check_demos, _optimizer, make_mafis, norm_stats
+from mafis_jax.algos import Algo, common
 from mafis_jax.config import MafisConfig, NetworkConfig
 from mafis_jax.networks import discrete_agent_act, make_networks, masked_argmax
 from mafis_jax.types import EnvSpec, MafisParams
@@ -156,12 +155,7 @@ def make_bc(cfg: BCConfig, spec: EnvSpec) -> Algo:
     """
     discrete = spec.is_discrete
     nets = make_networks(cfg.network, spec)
-    tx = _optimizer(cfg)
-    # MAFIS's batch sampler (same batches for both methods); only its batch_size matters.
-    sampler = make_mafis(
-        MafisConfig.paper_defaults(discrete=discrete, batch_size=cfg.batch_size, network=cfg.network),
-        spec,
-    ).sample_batch
+    tx = common.make_optimizer(cfg.lr, cfg.max_grad_norm)
     mlp = None if discrete else PolicyMLP(hidden=tuple(cfg.network.critic_hidden), act_dim=spec.act_dim)
 
     def init_net(key: jax.Array) -> dict[str, Any]:
@@ -172,9 +166,9 @@ def make_bc(cfg: BCConfig, spec: EnvSpec) -> Algo:
         return {"agent": mlp.init(key, x)}
 
     def init(key: jax.Array, demos: Any) -> BCTrainState:
-        _check_demos(demos, spec)
+        common.check_demos(demos, spec)
         # The MAFIS statistics (the mixer's state statistics are unused here).
-        norm = norm_stats(demos, spec, cfg.network.normalize_obs, cfg.network.normalize_state)
+        norm = common.norm_stats(demos, spec, cfg.network.normalize_obs, cfg.network.normalize_state)
         params = MafisParams(net=init_net(key), norm=norm)
         return BCTrainState(params=params, opt_state=tx.init(params.net), step=jnp.zeros((), jnp.int32))
 
@@ -254,13 +248,10 @@ def make_bc(cfg: BCConfig, spec: EnvSpec) -> Algo:
             ll, agree, _ = discrete_terms(net, norm, demos)
             m = demos.mask[..., None]
             return {"action_agreement": losses.masked_mean(agree, m), "nll": -losses.masked_mean(ll, m)}
-        E, T = demos.mask.shape
-        M = min(E * T, DIAGNOSTIC_TRANSITIONS)
-        flat = jnp.linspace(0, E * T - 1, M).astype(jnp.int32)
-        e, t = flat // T, flat % T
-        act = jnp.clip(mean_action(net, norm, demos.obs[e, t]), -cfg.action_clip, cfg.action_clip)
-        err = jnp.abs(act - demos.actions[e, t])
-        m = demos.mask[e, t][:, None, None]
+        batch = common.strided_transitions(demos, DIAGNOSTIC_TRANSITIONS)
+        act = jnp.clip(mean_action(net, norm, batch.obs), -cfg.action_clip, cfg.action_clip)
+        err = jnp.abs(act - batch.actions)
+        m = batch.mask[:, None, None]
         return {
             "action_agreement": losses.masked_mean((err < 0.1).astype(jnp.float32), m),
             "action_mae": losses.masked_mean(err, m),
@@ -270,7 +261,7 @@ def make_bc(cfg: BCConfig, spec: EnvSpec) -> Algo:
     return Algo(
         name="bc",
         init=init,
-        sample_batch=sampler,
+        sample_batch=lambda key, demos: common.sample_batch(key, demos, spec, cfg.batch_size),
         update=update,
         policy_step=policy_step,
         init_carry=init_carry,
@@ -285,25 +276,9 @@ def load_policy(run_dir: Path, config: dict[str, Any]):
     Rebuilds the config and spec from config.json ("algo_config", "spec") and restores seed
     ``config.get("policy_seed", 0)`` at checkpoint ``config.get("policy_step")`` (None = latest).
     """
-    from mafis_jax import checkpoint as ckpt
-    from mafis_jax.policy import Policy, PolicyLoadError
 
-    for key in ("algo_config", "spec"):
-        if key not in config:
-            raise PolicyLoadError(f"{run_dir}/config.json: missing {key!r} (not a BC run directory?)")
-    try:
-        cfg = bc_config_from_dict(config["algo_config"])
-    except (TypeError, ValueError) as e:
-        raise PolicyLoadError(f"{run_dir}/config.json: algo_config is not a BC config: {e}") from e
-    spec = EnvSpec.from_dict(config["spec"])
-    algo = make_bc(cfg, spec)
-    target = jax.eval_shape(algo.init, jax.random.key(0), _abstract_demos(spec))
-    seed = int(config.get("policy_seed", 0))
-    state = ckpt.restore_params_for_policy(run_dir, target, seed=seed, step=config.get("policy_step"))
-    return Policy(
-        env_id=spec.env_id,
-        params=algo.policy_params(state),
-        step_fn=algo.policy_step,
-        init_carry_fn=algo.init_carry,
-        info={"algo": "bc", "seed": seed, "step": int(state.step), "config": cfg.to_dict()},
-    )
+    def build(d, spec):
+        cfg = bc_config_from_dict(d)
+        return make_bc(cfg, spec), cfg
+
+    return common.load_run_policy(run_dir, config, build)

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import optax
 
 from mafis_jax import fused_langevin, losses, sgld
-from mafis_jax.algos import Algo
+from mafis_jax.algos import Algo, common
 from mafis_jax.config import MafisConfig, config_from_dict
 from mafis_jax.networks import Networks, discrete_agent_act, make_networks, masked_argmax
 from mafis_jax.types import (
@@ -42,64 +42,10 @@ from mafis_jax.types import (
     TransitionBatch,
 )
 
-__all__ = ["make_mafis", "make_explore_step", "concat_batches", "load_policy", "norm_stats", "DIAGNOSTIC_TRANSITIONS"]
+__all__ = ["make_mafis", "make_explore_step", "concat_batches", "load_policy", "DIAGNOSTIC_TRANSITIONS"]
 
 # Continuous diagnostics look at this many (evenly strided) demonstration transitions.
 DIAGNOSTIC_TRANSITIONS = 1024
-
-
-def _check_demos(demos: Any, spec: EnvSpec) -> None:
-    """Trace-time shape checks with messages that name the field."""
-    n, o, s = spec.num_agents, spec.obs_size, spec.state_size
-    if demos.obs.ndim != 4 or demos.obs.shape[-2:] != (n, o):
-        raise ValueError(f"{spec.env_id}: demos.obs must be f32[E, T+1, {n}, {o}], got {demos.obs.shape}")
-    E, T1 = demos.obs.shape[:2]
-    if demos.global_state.shape != (E, T1, s):
-        raise ValueError(
-            f"{spec.env_id}: demos.global_state must be f32[{E}, {T1}, {s}], got {demos.global_state.shape}"
-        )
-    want = (E, T1 - 1, n) if spec.is_discrete else (E, T1 - 1, n, spec.act_dim)
-    if demos.actions.shape != want:
-        kind = "i32" if spec.is_discrete else "f32"
-        raise ValueError(f"{spec.env_id}: demos.actions must be {kind}{list(want)}, got {demos.actions.shape}")
-    if spec.is_discrete and not jnp.issubdtype(demos.actions.dtype, jnp.integer):
-        raise ValueError(f"{spec.env_id}: demos.actions must be integers (discrete), got {demos.actions.dtype}")
-    for name in ("terminated", "mask"):
-        if getattr(demos, name).shape != (E, T1 - 1):
-            raise ValueError(f"{spec.env_id}: demos.{name} must be bool[{E}, {T1 - 1}], got {getattr(demos, name).shape}")
-    av = getattr(demos, "avail_actions", None)
-    if spec.is_discrete and av is not None and av.shape != (E, T1, n, spec.num_actions):
-        raise ValueError(
-            f"{spec.env_id}: demos.avail_actions must be bool[{E}, {T1}, {n}, {spec.num_actions}], got {av.shape}"
-        )
-
-
-def _masked_moments(x: jax.Array, w: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Per-feature mean/std of x f32[..., F] weighted by w f32[...]; std 1 for constant features."""
-    w = jnp.broadcast_to(w[..., None], x.shape)
-    axes = tuple(range(x.ndim - 1))
-    total = jnp.maximum(jnp.sum(w, axes), 1.0)
-    mean = jnp.sum(w * x, axes) / total
-    std = jnp.sqrt(jnp.sum(w * jnp.square(x - mean), axes) / total)
-    return mean, jnp.where(std < 1e-6, 1.0, std)
-
-
-def norm_stats(demos: Any, spec: EnvSpec, normalize_obs: bool = True, normalize_state: bool = True) -> NormStats:
-    """Z-scoring statistics over the demonstrations' real steps (observations of all agents pooled).
-
-    An observation at step t counts if the episode reached it (t = 0, or step t - 1 is real).
-    """
-    mask = demos.mask.astype(jnp.float32)
-    seen = jnp.concatenate([mask[:, :1], mask], axis=1)  # [E, T+1]
-    ident = NormStats.identity(spec.obs_size, spec.state_size)
-    obs_mean, obs_std = ident.obs_mean, ident.obs_std
-    state_mean, state_std = ident.state_mean, ident.state_std
-    if normalize_obs:
-        obs_w = jnp.broadcast_to(seen[..., None], demos.obs.shape[:-1])
-        obs_mean, obs_std = _masked_moments(demos.obs.astype(jnp.float32), obs_w)
-    if normalize_state:
-        state_mean, state_std = _masked_moments(demos.global_state.astype(jnp.float32), seen)
-    return NormStats(obs_mean=obs_mean, obs_std=obs_std, state_mean=state_mean, state_std=state_std)
 
 
 def _hparams(cfg: MafisConfig) -> HParams:
@@ -115,16 +61,6 @@ def _hparams(cfg: MafisConfig) -> HParams:
         sgld_sigma=f(cfg.sgld.sigma),
         sgld_delta=f(cfg.sgld.delta),
     )
-
-
-def _optimizer(cfg: MafisConfig) -> optax.GradientTransformation:
-    def make(learning_rate):
-        adam = optax.adam(learning_rate)
-        if cfg.max_grad_norm is None:
-            return adam
-        return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), adam)
-
-    return optax.inject_hyperparams(make)(learning_rate=cfg.lr)
 
 
 def _safe_norm(g: jax.Array) -> jax.Array:
@@ -209,15 +145,15 @@ def make_mafis(cfg: MafisConfig, spec: EnvSpec) -> Algo:
         An :class:`Algo` whose functions are pure and jittable; see its docstring.
     """
     nets = make_networks(cfg.network, spec)
-    tx = _optimizer(cfg)
+    tx = common.make_optimizer(cfg.lr, cfg.max_grad_norm)
     discrete = spec.is_discrete
     use_dropout = discrete and cfg.network.mixer_dropout > 0
 
     # ---- init / data -------------------------------------------------------------------
 
     def init(key: jax.Array, demos: Any) -> TrainState:
-        _check_demos(demos, spec)
-        norm = norm_stats(demos, spec, cfg.network.normalize_obs, cfg.network.normalize_state)
+        common.check_demos(demos, spec)
+        norm = common.norm_stats(demos, spec, cfg.network.normalize_obs, cfg.network.normalize_state)
         params = MafisParams(net=nets.init(key), norm=norm)
         return TrainState(
             params=params,
@@ -228,34 +164,7 @@ def make_mafis(cfg: MafisConfig, spec: EnvSpec) -> Algo:
         )
 
     def sample_batch(key: jax.Array, demos: Any) -> EpisodeBatch | TransitionBatch:
-        E, T = demos.mask.shape
-        B = cfg.batch_size
-        if discrete:
-            idx = jax.random.randint(key, (B,), 0, E)
-            return EpisodeBatch(
-                obs=demos.obs[idx],
-                global_state=demos.global_state[idx],
-                actions=demos.actions[idx].astype(jnp.int32),
-                avail_actions=None if demos.avail_actions is None else demos.avail_actions[idx],
-                rewards=demos.rewards[idx],
-                terminated=demos.terminated[idx],
-                mask=demos.mask[idx],
-            )
-        p = demos.mask.reshape(-1).astype(jnp.float32)
-        flat = jax.random.choice(key, E * T, (B,), p=p / jnp.maximum(p.sum(), 1.0))
-        return _transitions(demos, flat // T, flat % T)
-
-    def _transitions(demos, e, t) -> TransitionBatch:
-        return TransitionBatch(
-            obs=demos.obs[e, t],
-            global_state=demos.global_state[e, t],
-            actions=demos.actions[e, t].astype(jnp.float32),
-            rewards=demos.rewards[e, t],
-            next_obs=demos.obs[e, t + 1],
-            next_global_state=demos.global_state[e, t + 1],
-            terminated=demos.terminated[e, t],
-            mask=demos.mask[e, t],
-        )
+        return common.sample_batch(key, demos, spec, cfg.batch_size)
 
     # ---- discrete ----------------------------------------------------------------------
 
@@ -417,10 +326,7 @@ def make_mafis(cfg: MafisConfig, spec: EnvSpec) -> Algo:
                 "implicit_reward_mean": losses.masked_mean(reward, demos.mask),
                 "action_agreement": losses.masked_mean(agree.astype(jnp.float32), demos.mask[..., None]),
             }
-        E, T = demos.mask.shape
-        M = min(E * T, DIAGNOSTIC_TRANSITIONS)
-        flat = jnp.linspace(0, E * T - 1, M).astype(jnp.int32)
-        batch = _transitions(demos, flat // T, flat % T)
+        batch = common.strided_transitions(demos, DIAGNOSTIC_TRANSITIONS)
         key_s, key_a = jax.random.split(key)
         k_next = nets.mixer(net, norm, batch.next_global_state)
         a_next, e_next = _sample_continuous(nets, cfg, key_s, net, norm, batch.next_obs, k_next, hp.alpha, hp)
@@ -478,47 +384,15 @@ def make_explore_step(cfg: MafisConfig, spec: EnvSpec):
     return step
 
 
-def _abstract_demos(spec: EnvSpec) -> Any:
-    """Shape-only Demonstrations of one episode (for ``jax.eval_shape(algo.init, ...)``)."""
-    from mafis_jax.data import Demonstrations
-
-    T, n = spec.episode_length, spec.num_agents
-    sds = jax.ShapeDtypeStruct
-    return Demonstrations(
-        obs=sds((1, T + 1, n, spec.obs_size), jnp.float32),
-        global_state=sds((1, T + 1, spec.state_size), jnp.float32),
-        actions=sds((1, T, n), jnp.int32) if spec.is_discrete else sds((1, T, n, spec.act_dim), jnp.float32),
-        avail_actions=sds((1, T + 1, n, spec.num_actions), jnp.bool_) if spec.is_discrete else None,
-        rewards=sds((1, T, n), jnp.float32),
-        terminated=sds((1, T), jnp.bool_),
-        truncated=sds((1, T), jnp.bool_),
-        mask=sds((1, T), jnp.bool_),
-    )
-
-
 def load_policy(run_dir: Path, config: dict[str, Any]):
     """Open a ``mafis train`` run directory as a decentralized :class:`~mafis_jax.policy.Policy`.
 
     Rebuilds the config and spec from config.json ("algo_config", "spec") and restores seed
     ``config.get("policy_seed", 0)`` at checkpoint ``config.get("policy_step")`` (None = latest).
     """
-    from mafis_jax import checkpoint as ckpt
-    from mafis_jax.policy import Policy, PolicyLoadError
 
-    for key in ("algo_config", "spec"):
-        if key not in config:
-            raise PolicyLoadError(f"{run_dir}/config.json: missing {key!r} (not a MAFIS run directory?)")
-    cfg = config_from_dict(config["algo_config"])
-    spec = EnvSpec.from_dict(config["spec"])
-    algo = make_mafis(cfg, spec)
-    target = jax.eval_shape(algo.init, jax.random.key(0), _abstract_demos(spec))
-    seed = int(config.get("policy_seed", 0))
-    step = config.get("policy_step")
-    state = ckpt.restore_params_for_policy(run_dir, target, seed=seed, step=step)
-    return Policy(
-        env_id=spec.env_id,
-        params=algo.policy_params(state),
-        step_fn=algo.policy_step,
-        init_carry_fn=algo.init_carry,
-        info={"algo": "mafis", "seed": seed, "step": int(state.step), "config": cfg.to_dict()},
-    )
+    def build(d, spec):
+        cfg = config_from_dict(d)
+        return make_mafis(cfg, spec), cfg
+
+    return common.load_run_policy(run_dir, config, build)
