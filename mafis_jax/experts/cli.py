@@ -26,11 +26,25 @@ def task_name(env_id: str) -> str:
 
 
 def tasks() -> dict[str, tuple[str, PPOConfig, dict[str, Any]]]:
-    """env id -> (expert algo, preset PPOConfig, env options)."""
+    """env id -> (expert algo, preset PPOConfig, env options).
+
+    MaMuJoCo presets start from brax PPO's (``brax/training`` configs: Ant 4096 envs, discount
+    0.97, entropy 1e-2; HalfCheetah 2048 envs, discount 0.95, entropy 1e-3, 8 epochs), with
+    updates of 65,536 env steps (5x smaller than brax's 327,680): a GPU budget of minutes
+    then gives a few hundred updates instead of a few dozen. brax's reward_scaling (Ant 10)
+    is left at 1: without value clipping the critic fits unscaled returns faster, and the
+    actor sees normalized advantages either way.
+    """
     from mafis_jax.experts.mappo import MPE_CONFIG
     from mafis_jax.experts.ppo import MUJOCO_CONFIG
 
     mujoco_opts = {"obs_mode": "global", "profile": "fast"}
+    ant = dataclasses.replace(MUJOCO_CONFIG, num_envs=4096, num_steps=16, update_epochs=4, gamma=0.97,
+                              ent_coef=1e-2, chunk_updates=5)
+    halfcheetah = dataclasses.replace(MUJOCO_CONFIG, num_envs=2048, num_steps=32, update_epochs=8, gamma=0.95,
+                                      ent_coef=1e-3)
+    walker2d = dataclasses.replace(MUJOCO_CONFIG, num_envs=2048, num_steps=32, update_epochs=8, gamma=0.99,
+                                   ent_coef=1e-3)
     return {
         "mpe/simple_spread": ("mappo", MPE_CONFIG, {}),
         # action_factors=(5, 10) (move x word heads) is available; a 5M-step CPU trial with it
@@ -38,11 +52,10 @@ def tasks() -> dict[str, tuple[str, PPOConfig, dict[str, Any]]]:
         # joint head it was trained with.
         "mpe/simple_reference": ("mappo", MPE_CONFIG, {}),
         "mpe/simple_speaker_listener": ("mappo", MPE_CONFIG, {}),
-        "mamujoco/ant_2x4": ("ppo", MUJOCO_CONFIG, mujoco_opts),
-        "mamujoco/halfcheetah_2x3": ("ppo", MUJOCO_CONFIG, mujoco_opts),
-        "mamujoco/walker2d_2x3": ("ppo", MUJOCO_CONFIG, mujoco_opts),
+        "mamujoco/ant_2x4": ("ppo", ant, mujoco_opts),
+        "mamujoco/halfcheetah_2x3": ("ppo", halfcheetah, mujoco_opts),
+        "mamujoco/walker2d_2x3": ("ppo", walker2d, mujoco_opts),
     }
-
 
 
 def _resolve_task(task: str) -> str:
@@ -82,6 +95,9 @@ class ExpertArgs:
     max_seconds: float | None = None
     """wall-clock training budget of this call; when it runs out the expert is evaluated as
     it stands (eval.json records stopped_early and the steps done)."""
+    env_checkpoint: bool = True
+    """also checkpoint the env state (exact resume on this machine; large for MJX, never
+    shipped); without it a resume re-resets the envs (not bitwise)."""
     results_dir: Path = Path("experiments/results/experts")
     """where <task>.json (final evaluation) and <task>.png (learning curve) go."""
 
@@ -127,7 +143,7 @@ def main_expert(argv: list[str] | None = None) -> int:
     result = train_expert(
         run_dir, env_id=env_id, env_options=env_options, algo_name=algo, cfg=cfg, seed=args.seed,
         num_seeds=args.num_seeds, eval_episodes=args.eval_episodes, max_chunks=args.max_chunks,
-        max_seconds=args.max_seconds,
+        max_seconds=args.max_seconds, env_checkpoint=args.env_checkpoint,
     )
     if result is None:
         print(f"{run_dir}: stopped after {args.max_chunks} chunks; run the same command again to resume")

@@ -8,6 +8,13 @@ how actions are sampled and scored. Everything else is here, in PureJaxRL's styl
     state = algo.init(key)                       # vmappable over seeds
     state, metrics = algo.train_chunk(state)     # lax.scan over cfg.chunk_updates updates
 
+A run's state is two named parts: the :class:`Learner` (networks, optimizer, input norms,
+key, update count: small, what a run directory ships and ``load_policy`` reads) and the
+:class:`EnvCarry` (the batched env states mid-rollout: for MJX thousands of ``mjx.Data``,
+hundreds of MB, checkpointed apart and never shipped). Without the env carry a run resumes
+from ``algo.reset_envs(algo.resume_key(learner))``: the same learner, freshly reset envs,
+so not bitwise equal to an uninterrupted run.
+
 The objective is the team return: the critic V(s) reads the global state and learns the
 mean-over-agents reward. A time-limit end bootstraps from V(final state) (AutoReset's
 ``final_global_state``); only ``terminated`` stops the bootstrap. Ratios are per factor
@@ -29,7 +36,7 @@ from flax import struct
 
 from envs.core import AutoReset, LogWrapper
 
-__all__ = ["PPOConfig", "PolicyModel", "PPOState", "PPO", "make_ppo", "RunningNorm", "gae"]
+__all__ = ["PPOConfig", "PolicyModel", "Learner", "EnvCarry", "PPOState", "PPO", "make_ppo", "RunningNorm", "gae"]
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -64,6 +71,9 @@ class PPOConfig:
     """value loss weight."""
     max_grad_norm: float = 0.5
     """global gradient clip."""
+    clip_value: bool = True
+    """clip the value update to +-clip_eps around the rollout's value (PPO2's rule; it
+    stalls the critic when returns are large, as in MuJoCo: brax does not clip)."""
     reward_scale: float = 1.0
     """rewards are multiplied by this for learning (returns are logged unscaled)."""
     normalize_obs: bool = False
@@ -150,18 +160,32 @@ def mlp(hidden: tuple[int, ...], out: int, activation=jnp.tanh, out_scale: float
 
 
 @struct.dataclass
-class PPOState:
-    """Everything a run carries (one seed); checkpointed whole, so resume is exact."""
+class Learner:
+    """What a run learns (one seed): the shipped checkpoint, all that ``load_policy`` reads."""
 
     actor: Any
     critic: Any
     opt_state: Any
     obs_norm: RunningNorm
     gs_norm: RunningNorm
-    env_state: Any
-    ts: Any  # the batched TimeStep of the current step, f32[num_envs, ...]
     key: jax.Array
     update: jax.Array  # i32[] updates done
+
+
+@struct.dataclass
+class EnvCarry:
+    """The vectorized envs mid-rollout (one seed); checkpointed apart, never shipped."""
+
+    env_state: Any  # batched over num_envs
+    ts: Any  # the batched TimeStep of the current step, f32[num_envs, ...]
+
+
+@struct.dataclass
+class PPOState:
+    """Everything a run carries (one seed): learner and envs (both checkpointed: exact resume)."""
+
+    learner: Learner
+    envs: EnvCarry
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,9 +194,11 @@ class PPO:
 
     cfg: PPOConfig
     init: Callable[[jax.Array], PPOState]
+    reset_envs: Callable[[jax.Array], EnvCarry]
+    resume_key: Callable[[Learner], jax.Array]
     train_chunk: Callable[[PPOState], tuple[PPOState, dict]]
     train: Callable[[jax.Array], tuple[PPOState, dict]]
-    policy_params: Callable[[PPOState], dict]
+    policy_params: Callable[[Learner], dict]
     policy_step: Callable
 
 
@@ -211,40 +237,49 @@ def make_ppo(cfg: PPOConfig, env, model: PolicyModel) -> PPO:
                      optax.adam(lr_schedule, eps=1e-5))
     value = lambda critic, gs: critic_net.apply(critic, gs)[..., 0]
 
-    def norm_inputs(state_like, obs, gs):
+    def norm_inputs(learner: Learner, obs, gs):
         if not cfg.normalize_obs:
             return obs, gs
-        return state_like.obs_norm(obs), state_like.gs_norm(gs)
+        return learner.obs_norm(obs), learner.gs_norm(gs)
+
+    def reset_envs(key: jax.Array) -> EnvCarry:
+        env_state, ts = jax.vmap(train_env.reset)(jax.random.split(key, cfg.num_envs))
+        return EnvCarry(env_state=env_state, ts=ts)
 
     def init(key: jax.Array) -> PPOState:
         key_actor, key_critic, key_env, key_run = jax.random.split(key, 4)
-        env_state, ts = jax.vmap(train_env.reset)(jax.random.split(key_env, cfg.num_envs))
+        envs = reset_envs(key_env)
+        ts = envs.ts
         actor = model.init(key_actor, ts.obs[0], ts.global_state[0])
         critic = critic_net.init(key_critic, ts.global_state[0])
-        return PPOState(
+        learner = Learner(
             actor=actor,
             critic=critic,
             opt_state=tx.init((actor, critic)),
             obs_norm=RunningNorm.create(ts.obs.shape[1:]),
             gs_norm=RunningNorm.create(ts.global_state.shape[1:]),
-            env_state=env_state,
-            ts=ts,
             key=key_run,
             update=jnp.zeros((), jnp.int32),
         )
+        return PPOState(learner=learner, envs=envs)
 
-    def env_step(state: PPOState, key):
+    def resume_key(learner: Learner) -> jax.Array:
+        """The env-reset key of a resume without env state: a function of (key, update)."""
+        return jax.random.fold_in(jax.random.fold_in(learner.key, 0x7E5E7), learner.update)
+
+    def env_step(carry: tuple[Learner, EnvCarry], key):
+        learner, envs = carry
         key_act, key_env = jax.random.split(key)
-        ts = state.ts
-        obs, gs = norm_inputs(state, ts.obs, ts.global_state)
+        ts = envs.ts
+        obs, gs = norm_inputs(learner, ts.obs, ts.global_state)
         keys = jax.random.split(key_act, cfg.num_envs)
-        raw, logp = jax.vmap(model.sample, in_axes=(None, 0, 0, 0, 0))(state.actor, keys, obs, gs, ts.avail_actions)
-        v = value(state.critic, gs)
+        raw, logp = jax.vmap(model.sample, in_axes=(None, 0, 0, 0, 0))(learner.actor, keys, obs, gs, ts.avail_actions)
+        v = value(learner.critic, gs)
         env_state, ts_new = jax.vmap(train_env.step)(
-            jax.random.split(key_env, cfg.num_envs), state.env_state, jax.vmap(model.to_env)(raw)
+            jax.random.split(key_env, cfg.num_envs), envs.env_state, jax.vmap(model.to_env)(raw)
         )
         final_gs = ts_new.info["final_global_state"]
-        _, final_gs_n = norm_inputs(state, ts_new.obs, final_gs)
+        _, final_gs_n = norm_inputs(learner, ts_new.obs, final_gs)
         traj = {
             "obs": ts.obs,
             "gs": ts.global_state,
@@ -252,7 +287,7 @@ def make_ppo(cfg: PPOConfig, env, model: PolicyModel) -> PPO:
             "raw": raw,
             "logp": logp,
             "value": v,
-            "next_value": value(state.critic, final_gs_n),
+            "next_value": value(learner.critic, final_gs_n),
             "reward": ts_new.reward.mean(-1) * cfg.reward_scale,
             "terminated": ts_new.terminated.astype(jnp.float32),
             "done": ts_new.done.astype(jnp.float32),
@@ -260,33 +295,37 @@ def make_ppo(cfg: PPOConfig, env, model: PolicyModel) -> PPO:
             "ep_return": ts_new.info["returned_episode_return"],
             "ep_length": ts_new.info["returned_episode_length"],
         }
-        return state.replace(env_state=env_state, ts=ts_new), traj
+        return (learner, EnvCarry(env_state=env_state, ts=ts_new)), traj
 
-    def loss_fn(params, state: PPOState, mb):
+    def loss_fn(params, learner: Learner, mb):
         actor, critic = params
-        obs, gs = norm_inputs(state, mb["obs"], mb["gs"])
+        obs, gs = norm_inputs(learner, mb["obs"], mb["gs"])
         logp, ent = jax.vmap(model.log_prob, in_axes=(None, 0, 0, 0, 0))(actor, obs, gs, mb["avail"], mb["raw"])
         v = value(critic, gs)
         adv = mb["adv"]
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
         ratio = jnp.exp(logp - mb["logp"])  # [B, k]
         pg = -jnp.minimum(ratio * adv[:, None], jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv[:, None]).mean()
-        v_clip = mb["value"] + jnp.clip(v - mb["value"], -cfg.clip_eps, cfg.clip_eps)
-        vf = 0.5 * jnp.maximum((v - mb["ret"]) ** 2, (v_clip - mb["ret"]) ** 2).mean()
+        if cfg.clip_value:
+            v_clip = mb["value"] + jnp.clip(v - mb["value"], -cfg.clip_eps, cfg.clip_eps)
+            vf = 0.5 * jnp.maximum((v - mb["ret"]) ** 2, (v_clip - mb["ret"]) ** 2).mean()
+        else:
+            vf = 0.5 * ((v - mb["ret"]) ** 2).mean()
         entropy = ent.mean()
         loss = pg + cfg.vf_coef * vf - cfg.ent_coef * entropy
         approx_kl = ((ratio - 1) - jnp.log(ratio)).mean()
         return loss, {"policy_loss": pg, "value_loss": vf, "entropy": entropy, "approx_kl": approx_kl}
 
     def update_step(state: PPOState, _):
-        key, key_steps, key_perm = jax.random.split(state.key, 3)
-        state, traj = jax.lax.scan(env_step, state, jax.random.split(key_steps, cfg.num_steps))
+        learner = state.learner
+        key, key_steps, key_perm = jax.random.split(learner.key, 3)
+        (_, envs), traj = jax.lax.scan(env_step, (learner, state.envs), jax.random.split(key_steps, cfg.num_steps))
         adv, ret = gae(
             traj["reward"], traj["value"], traj["next_value"], traj["terminated"], traj["done"], cfg.gamma, cfg.gae_lambda
         )
         if cfg.normalize_obs:  # stats of this batch apply from the next rollout on
-            new_obs_norm = state.obs_norm.update(traj["obs"].reshape(-1, *traj["obs"].shape[2:]))
-            new_gs_norm = state.gs_norm.update(traj["gs"].reshape(-1, *traj["gs"].shape[2:]))
+            new_obs_norm = learner.obs_norm.update(traj["obs"].reshape(-1, *traj["obs"].shape[2:]))
+            new_gs_norm = learner.gs_norm.update(traj["gs"].reshape(-1, *traj["gs"].shape[2:]))
         batch = {k: traj[k] for k in ("obs", "gs", "avail", "raw", "logp", "value") if traj[k] is not None}
         batch["adv"], batch["ret"] = adv, ret
         batch = jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), batch)
@@ -304,7 +343,7 @@ def make_ppo(cfg: PPOConfig, env, model: PolicyModel) -> PPO:
 
             def minibatch(carry, mb):
                 params, opt_state = carry
-                (_, info), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, state, mb)
+                (_, info), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, learner, mb)
                 updates, opt_state = tx.update(grads, opt_state, params)
                 info["grad_norm_actor"] = optax.global_norm(grads[0])
                 info["grad_norm_critic"] = optax.global_norm(grads[1])
@@ -313,18 +352,18 @@ def make_ppo(cfg: PPOConfig, env, model: PolicyModel) -> PPO:
             return jax.lax.scan(minibatch, (params, opt_state), mbs)
 
         (params, opt_state), info = jax.lax.scan(
-            epoch, ((state.actor, state.critic), state.opt_state), jax.random.split(key_perm, cfg.update_epochs)
+            epoch, ((learner.actor, learner.critic), learner.opt_state), jax.random.split(key_perm, cfg.update_epochs)
         )
         metrics = jax.tree.map(jnp.mean, info)
         n_done = traj["ep_done"].sum()
         metrics["episodes"] = n_done.astype(jnp.float32)
         metrics["episode_return"] = jnp.where(n_done > 0, (traj["ep_return"] * traj["ep_done"]).sum() / jnp.maximum(n_done, 1), jnp.nan)
         metrics["episode_length"] = jnp.where(n_done > 0, (traj["ep_length"] * traj["ep_done"]).sum() / jnp.maximum(n_done, 1), jnp.nan)
-        state = state.replace(actor=params[0], critic=params[1], opt_state=opt_state, key=key, update=state.update + 1)
+        learner = learner.replace(actor=params[0], critic=params[1], opt_state=opt_state, key=key, update=learner.update + 1)
         if cfg.normalize_obs:
-            state = state.replace(obs_norm=new_obs_norm, gs_norm=new_gs_norm)
-        metrics["env_steps"] = (state.update * (cfg.num_envs * cfg.num_steps)).astype(jnp.float32)
-        return state, metrics
+            learner = learner.replace(obs_norm=new_obs_norm, gs_norm=new_gs_norm)
+        metrics["env_steps"] = (learner.update * (cfg.num_envs * cfg.num_steps)).astype(jnp.float32)
+        return PPOState(learner=learner, envs=envs), metrics
 
     def train_chunk(state: PPOState):
         return jax.lax.scan(update_step, state, None, cfg.chunk_updates)
@@ -333,8 +372,8 @@ def make_ppo(cfg: PPOConfig, env, model: PolicyModel) -> PPO:
         state = init(key)
         return jax.lax.scan(update_step, state, None, cfg.num_updates)
 
-    def policy_params(state: PPOState) -> dict:
-        return {"actor": state.actor, "obs_norm": state.obs_norm, "gs_norm": state.gs_norm}
+    def policy_params(learner: Learner) -> dict:
+        return {"actor": learner.actor, "obs_norm": learner.obs_norm, "gs_norm": learner.gs_norm}
 
     def policy_step(params, key, carry, obs, avail, first):
         """Deterministic (mode) decentralized action from all agents' observations."""
@@ -342,4 +381,5 @@ def make_ppo(cfg: PPOConfig, env, model: PolicyModel) -> PPO:
             obs = params["obs_norm"](obs)
         return carry, model.to_env(model.mode(params["actor"], obs, None, avail))
 
-    return PPO(cfg=cfg, init=init, train_chunk=train_chunk, train=train, policy_params=policy_params, policy_step=policy_step)
+    return PPO(cfg=cfg, init=init, reset_envs=reset_envs, resume_key=resume_key, train_chunk=train_chunk,
+               train=train, policy_params=policy_params, policy_step=policy_step)

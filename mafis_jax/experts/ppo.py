@@ -19,11 +19,13 @@ from mafis_jax.experts.core import PolicyModel, PPOConfig, make_ppo
 
 __all__ = ["make_gaussian_model", "make_continuous_ppo", "load_policy", "MUJOCO_CONFIG"]
 
-# brax-like settings for MaMuJoCo (1000-step episodes).
+# Shared MaMuJoCo settings (1000-step episodes): brax PPO's recipe (normalized inputs, no
+# value clipping, a constant learning rate, so a run cut by a time budget is not left with a
+# half-finished schedule). The per-task settings are in ``mafis_jax.experts.cli.tasks``.
 MUJOCO_CONFIG = PPOConfig(
-    num_envs=2048, num_steps=32, total_timesteps=50_000_000, chunk_updates=20, update_epochs=4,
-    num_minibatches=32, lr=3e-4, ent_coef=1e-3, gamma=0.99, reward_scale=0.1,
-    normalize_obs=True, hidden=(256, 256), max_grad_norm=1.0,
+    num_envs=2048, num_steps=32, total_timesteps=50_000_000, chunk_updates=10, update_epochs=8,
+    num_minibatches=8, lr=3e-4, anneal_lr=False, ent_coef=1e-3, gamma=0.97, reward_scale=1.0,
+    normalize_obs=True, clip_value=False, hidden=(256, 256), max_grad_norm=1.0,
 )
 
 

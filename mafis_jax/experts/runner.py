@@ -4,9 +4,18 @@ An expert run directory (what ``load_policy`` opens)::
 
     config.json     {"algo": "mappo"|"ppo", "env_id", "env_options", "algo_config", "run",
                      "policy_seed", "version"}
-    checkpoints/    orbax, the whole PPOState stacked over seeds (exact resume)
+    checkpoints/    orbax, the Learner (networks, optimizer, norms, key, update) stacked
+                    over seeds: small, shipped, all that ``load_policy`` reads
+    env_state/checkpoints/   orbax, the EnvCarry (batched env states, e.g. 2048 mjx.Data:
+                    hundreds of MB) at the same step: optional, never shipped or packed
     metrics.jsonl, tb/   training curves per seed
     eval.json       deterministic evaluation of every seed; the best is ``policy_seed``
+
+Resume: with an env checkpoint at the learner's step the run continues bitwise as if never
+stopped. Without one (another machine, ``env_checkpoint=False``) the envs are re-reset with
+``algo.resume_key(learner)`` (a function of the learner's key and update count) and the log
+says so: the learner is the same, the episodes in flight are not, so the rest of the run is
+not bitwise equal to an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -22,12 +31,15 @@ import numpy as np
 
 import mafis_jax
 from mafis_jax import checkpoint
-from mafis_jax.experts.core import PPO, PPOConfig
+from mafis_jax.experts.core import PPO, PPOConfig, PPOState
 from mafis_jax.logging import MetricsLogger
 from mafis_jax.policy import Policy
 from mafis_jax.rollout import rollout
 
-__all__ = ["make_expert", "train_expert", "evaluate_expert", "load_expert_policy", "config_from_dict"]
+__all__ = ["make_expert", "train_expert", "evaluate_expert", "load_expert_policy", "config_from_dict", "ENV_STATE_DIR"]
+
+ENV_STATE_DIR = "env_state"
+"""Sub-directory of a run holding the optional env checkpoints (not shipped)."""
 
 
 def config_from_dict(d: dict[str, Any]) -> PPOConfig:
@@ -94,6 +106,16 @@ def _unpack(tree, like):
     )
 
 
+def _chunk_mean(name: str, values: np.ndarray, chunk_updates: int) -> float:
+    """One chunk's logged value: the last fifth of its updates, except the episode metrics,
+    averaged over every update that finished an episode (long episodes, e.g. MuJoCo's 1000
+    steps, end in few updates, often not in the last fifth)."""
+    if name.startswith("episode_") and name != "episodes":
+        v = values[np.isfinite(values)]
+        return float(v.mean()) if v.size else float("nan")
+    return float(np.nanmean(values[-max(1, chunk_updates // 5) :]))
+
+
 def _seed_slice(tree, s):
     return jax.tree.map(lambda x: x[s], tree)
 
@@ -110,6 +132,7 @@ def train_expert(
     eval_episodes: int = 100,
     max_chunks: int | None = None,
     max_seconds: float | None = None,
+    env_checkpoint: bool = True,
     log=print,
 ) -> dict[str, Any] | None:
     """Train (or resume) an expert in ``run_dir``; evaluate and pick the best seed at the end.
@@ -120,6 +143,8 @@ def train_expert(
         max_seconds: a wall-clock budget for this call's training; when it runs out the run
             is evaluated as it stands (``eval.json`` says ``stopped_early`` and the steps
             done); calling again resumes towards ``cfg.total_timesteps``.
+        env_checkpoint: also checkpoint the env state every chunk (exact resume on this
+            machine); off, a resume re-resets the envs (see the module docstring).
     Returns:
         The eval dict (also in ``run_dir/eval.json``), or None if the run is not finished.
     """
@@ -147,14 +172,22 @@ def train_expert(
 
     keys = jax.random.split(jax.random.key(seed), num_seeds)
     init = jax.jit(jax.vmap(algo.init))
+    env_dir = run_dir / ENV_STATE_DIR
     step = checkpoint.latest_step(run_dir)
     if step is None:
         state = init(keys)
         step = 0
     else:
         abstract = jax.eval_shape(init, keys)
-        state = _unpack(checkpoint.restore_checkpoint(run_dir, _pack(abstract), step), abstract)
-        log(f"resumed {run_dir} at update {step}")
+        learner = checkpoint.restore_checkpoint(run_dir, abstract.learner, step)
+        if checkpoint.latest_step(env_dir) == step:
+            envs = _unpack(checkpoint.restore_checkpoint(env_dir, _pack(abstract.envs), step), abstract.envs)
+            log(f"resumed {run_dir} at update {step} (env state restored: exact resume)")
+        else:
+            envs = jax.jit(jax.vmap(lambda lr: algo.reset_envs(algo.resume_key(lr))))(learner)
+            log(f"resumed {run_dir} at update {step} without an env checkpoint at that step: envs "
+                f"re-reset with fold_in(key, update); not bitwise equal to an uninterrupted run")
+        state = PPOState(learner=learner, envs=envs)
     chunk = jax.jit(jax.vmap(algo.train_chunk), donate_argnums=0)
     total = cfg.num_chunks * cfg.chunk_updates
     done_chunks = 0
@@ -172,18 +205,20 @@ def train_expert(
             done_chunks += 1
             dt = time.time() - t0
             for s in range(num_seeds):
-                last = {k: float(np.nanmean(v[s][-max(1, cfg.chunk_updates // 5) :])) for k, v in metrics.items()}
+                last = {k: _chunk_mean(k, v[s], cfg.chunk_updates) for k, v in metrics.items()}
                 last["steps_per_s"] = cfg.chunk_updates * cfg.num_envs * cfg.num_steps / dt
                 logger.log(step, last, seed=s)
-            rets = [float(np.nanmean(metrics["episode_return"][s][-max(1, cfg.chunk_updates // 5) :])) for s in range(num_seeds)]
+            rets = [_chunk_mean("episode_return", metrics["episode_return"][s], cfg.chunk_updates) for s in range(num_seeds)]
             log(f"update {step}/{total} env_steps {step * cfg.num_envs * cfg.num_steps:.3g} "
                 f"return {' '.join(f'{r:.2f}' for r in rets)} ({dt:.1f}s)")
-            checkpoint.save_checkpoint(run_dir, step, _pack(state), max_to_keep=1)
+            checkpoint.save_checkpoint(run_dir, step, state.learner, max_to_keep=1)
+            if env_checkpoint:
+                checkpoint.save_checkpoint(env_dir, step, _pack(state.envs), max_to_keep=1)
     if step < total and not out_of_time:
         return None
     evals = []
     for s in range(num_seeds):
-        params = algo.policy_params(_seed_slice(state, s))
+        params = algo.policy_params(_seed_slice(state.learner, s))
         evals.append(evaluate_expert(env, algo, params, jax.random.key(10_000 + seed), eval_episodes))
     best = int(np.argmax([e["return_mean"] for e in evals]))
     result = {
@@ -214,12 +249,12 @@ def load_expert_policy(run_dir: Path, config: dict[str, Any]) -> Policy:
     algo = make_expert(config["algo"], cfg, env)
     num_seeds = int(config.get("run", {}).get("num_seeds", 1))
     seed = int(config.get("policy_seed", 0))
-    # The checkpoint holds the state stacked over seeds (packed: see _pack).
-    stacked = jax.eval_shape(jax.vmap(algo.init), jax.random.split(jax.random.key(0), num_seeds))
-    state = _seed_slice(_unpack(checkpoint.restore_checkpoint(run_dir, _pack(stacked)), stacked), seed)
+    # The checkpoint holds the Learner stacked over seeds.
+    stacked = jax.eval_shape(jax.vmap(algo.init), jax.random.split(jax.random.key(0), num_seeds)).learner
+    learner = _seed_slice(checkpoint.restore_checkpoint(run_dir, stacked), seed)
     return Policy(
         env_id=config["env_id"],
-        params=algo.policy_params(state),
+        params=algo.policy_params(learner),
         step_fn=algo.policy_step,
         info={"algo": config["algo"], "run_dir": str(run_dir), "seed": seed,
               "step": checkpoint.latest_step(run_dir), "env_options": config.get("env_options", {})},

@@ -56,7 +56,7 @@ def test_mappo_solves_toy_task():
     cfg = PPOConfig(total_timesteps=32 * 12 * 60, lr=1e-3, ent_coef=0.01, **TINY)
     algo = make_mappo(cfg, env)
     state, metrics = jax.jit(algo.train)(jax.random.key(0))
-    _, stats = rollout(env, algo.policy_step, (), algo.policy_params(state), jax.random.key(1), 64, record=False)
+    _, stats = rollout(env, algo.policy_step, (), algo.policy_params(state.learner), jax.random.key(1), 64, record=False)
     per_step = float(np.sum(stats.returns) / np.sum(stats.lengths))
     assert per_step > 0.95, per_step
     assert float(metrics["episode_return"][-5:].mean()) > float(metrics["episode_return"][:3].mean())
@@ -68,7 +68,7 @@ def test_continuous_ppo_solves_toy_bandit():
     cfg = PPOConfig(total_timesteps=32 * 12 * 60, lr=3e-3, ent_coef=0.0, normalize_obs=True, **TINY)
     algo = make_continuous_ppo(cfg, env)
     state, _ = jax.jit(algo.train)(jax.random.key(0))
-    demos, stats = rollout(env, algo.policy_step, (), algo.policy_params(state), jax.random.key(1), 16)
+    demos, stats = rollout(env, algo.policy_step, (), algo.policy_params(state.learner), jax.random.key(1), 16)
     a = np.asarray(demos.actions)[np.asarray(demos.mask)]
     assert np.abs(a - 0.5).max() < 0.15, np.abs(a - 0.5).max()
     assert float(np.mean(stats.returns)) > -0.05

@@ -1,7 +1,9 @@
 """Expert runs end to end on a tiny MAPPO config: resume is exact, load_policy opens the run,
 collect writes demonstrations whose recorded return matches a fresh evaluation."""
 
+import dataclasses
 import json
+import shutil
 
 import jax
 import numpy as np
@@ -11,8 +13,8 @@ from envs import make
 from mafis_jax import checkpoint, load_policy
 from mafis_jax.data import load_demonstrations_with_meta
 from mafis_jax.experts.cli import collect
-from mafis_jax.experts.core import PPOConfig
-from mafis_jax.experts.runner import make_expert, train_expert
+from mafis_jax.experts.core import Learner, PPOConfig
+from mafis_jax.experts.runner import ENV_STATE_DIR, make_expert, train_expert
 from mafis_jax.rollout import rollout
 
 ENV_ID = "mpe/simple_spread"
@@ -34,10 +36,15 @@ def run_dir(tmp_path_factory):
 
 
 def _state(d):
+    """The run's shipped checkpoint: the Learner stacked over seeds."""
     env = make(ENV_ID)
     algo = make_expert("mappo", CFG, env)
     keys = jax.random.split(jax.random.key(0), 2)
-    return checkpoint.restore_checkpoint(d, jax.eval_shape(jax.vmap(algo.init), keys))
+    return checkpoint.restore_checkpoint(d, jax.eval_shape(jax.vmap(algo.init), keys).learner)
+
+
+def _assert_same(a, b):
+    jax.tree.map(lambda x, y: np.testing.assert_array_equal(np.asarray(x), np.asarray(y)), a, b)
 
 
 def test_resume_is_exact(tmp_path, run_dir):
@@ -47,9 +54,34 @@ def test_resume_is_exact(tmp_path, run_dir):
     result = _train(d)
     assert result["updates"] == 4
     a, b = _state(run_dir), _state(d)
-    jax.tree.map(lambda x, y: np.testing.assert_array_equal(np.asarray(x), np.asarray(y)), a.actor, b.actor)
-    jax.tree.map(lambda x, y: np.testing.assert_array_equal(np.asarray(x), np.asarray(y)), a.critic, b.critic)
+    _assert_same(a.actor, b.actor)
+    _assert_same(a.critic, b.critic)
     assert json.loads((d / "eval.json").read_text())["eval"] == json.loads((run_dir / "eval.json").read_text())["eval"]
+
+
+def test_shipped_checkpoint_holds_only_the_learner(run_dir):
+    raw = checkpoint.restore_checkpoint(run_dir, None)  # the saved tree, as stored
+    assert set(raw) == {f.name for f in dataclasses.fields(Learner)}, set(raw)
+    assert checkpoint.latest_step(run_dir / ENV_STATE_DIR) == checkpoint.latest_step(run_dir)
+
+
+def test_resume_without_env_state_re_resets_deterministically(tmp_path, run_dir):
+    """No env checkpoint: the learner resumes, the envs restart from resume_key(learner); the
+    same interrupted run resumed twice gives the same result, and it differs from the exact
+    resume (the episodes in flight were dropped)."""
+    first = tmp_path / "first"
+    assert _train(first, max_chunks=1, env_checkpoint=False) is None
+    assert checkpoint.latest_step(first / ENV_STATE_DIR) is None
+    second = tmp_path / "second"
+    shutil.copytree(first, second)
+    logs = []
+    for d in (first, second):
+        assert train_expert(d, env_id=ENV_ID, env_options={}, algo_name="mappo", cfg=CFG, seed=0, num_seeds=2,
+                            eval_episodes=8, log=logs.append, env_checkpoint=False)["updates"] == 4
+    assert any("not bitwise" in line for line in logs), logs
+    a, b, exact = _state(first), _state(second), _state(run_dir)
+    _assert_same(a.actor, b.actor)
+    assert not np.array_equal(np.asarray(jax.tree.leaves(a.actor)[0]), np.asarray(jax.tree.leaves(exact.actor)[0]))
 
 
 def test_existing_run_with_other_settings_refuses(run_dir):

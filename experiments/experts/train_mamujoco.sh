@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# Train the three MaMuJoCo experts (centralized Gaussian PPO, obs_mode global, fast profile)
+# concurrently on ONE GPU: three processes, 30% of the GPU memory each, each with a
+# wall-clock training budget (seconds, compile included; default 400). When the budget runs
+# out each run evaluates its deterministic policy (100 episodes), writes eval.json and
+# experiments/results/experts/<task>.{json,png}, and keeps its learner checkpoint.
+# Running it again resumes every run (without env state: envs re-reset, not bitwise; the
+# env checkpoint is switched off because it is hundreds of MB of mjx.Data per run).
+#
+# With OUT set, packs what comes back through a device command:
+#   $OUT/mamujoco_<task>.tar.gz   the run directory (config, learner checkpoint, metrics, tb,
+#                                 eval.json), to unpack in experiments/experts/
+#   $OUT/logs_results.tar.gz      the three logs and experiments/results/experts/mamujoco_*
+#
+# Device command (from the repo root; carry [".whl"]; timeout_s 590; ~520 s):
+#   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl && export PYTHONPATH=/tmp/site:$PWD || exit; nvidia-smi -L; bash experiments/experts/train_mamujoco.sh 400
+# Afterwards, on this machine:
+#   for t in ant_2x4 halfcheetah_2x3 walker2d_2x3; do tar -xzf <files_at>/mamujoco_$t.tar.gz -C experiments/experts; done
+#   tar -xzf <files_at>/logs_results.tar.gz     # logs in experiments/experts/logs/, results in place
+# The second command is the same line: the unpacked run directories (untracked, not
+# ignored) travel with the working tree and resume.
+#
+# Environment knobs (for a CPU smoke run of this script): TASKS, EXPERTS_DIR (default
+# experiments/experts), RESULTS_DIR (default experiments/results/experts), EXPERT_ARGS
+# (extra `mafis expert` flags, e.g. "--num-envs 4 --chunk-updates 1 --eval-episodes 1").
+set -uo pipefail
+budget=${1:-400}
+read -r -a tasks <<< "${TASKS:-ant_2x4 halfcheetah_2x3 walker2d_2x3}"
+dir=${EXPERTS_DIR:-experiments/experts}
+results=${RESULTS_DIR:-experiments/results/experts}
+logs=$dir/logs
+mkdir -p "$logs"
+export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.3}
+pids=()
+for t in "${tasks[@]}"; do
+  # A hard stop well after the budget: evaluation and saving must not be cut by the device's
+  # limit, and a stuck process must not keep the others from being packed.
+  timeout --signal=INT --kill-after=10 $((budget + 140)) \
+    python3 -m mafis_jax.cli expert --task "mamujoco/$t" --max-seconds "$budget" --no-env-checkpoint \
+    --run-dir "$dir/mamujoco_$t" --results-dir "$results" ${EXPERT_ARGS:-} \
+    >> "$logs/mamujoco_$t.log" 2>&1 &
+  pids+=($!)
+done
+status=0
+for i in "${!pids[@]}"; do
+  wait "${pids[$i]}" || { echo "FAILED: ${tasks[$i]} (exit $?)"; status=1; }
+done
+for t in "${tasks[@]}"; do
+  tail -n 4 "$logs/mamujoco_$t.log"
+done
+if [ -n "${OUT:-}" ]; then
+  for t in "${tasks[@]}"; do
+    [ -d "$dir/mamujoco_$t" ] &&
+      tar -czf "$OUT/mamujoco_$t.tar.gz" -C "$dir" --exclude=env_state "mamujoco_$t"
+  done
+  tar -czf "$OUT/logs_results.tar.gz" "$logs" $(ls "$results"/mamujoco_* 2>/dev/null)
+  ls -la "$OUT"
+fi
+exit $status
