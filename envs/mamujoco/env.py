@@ -178,7 +178,9 @@ class MaMuJoCoEnv(Environment):
         ):
             raise ValueError(f"{spec.name}: expected every actuator's ctrlrange to be [-1, 1]")
         self._actuator_order = self.partition.actuator_order
-        self.dt = float(self.mj_model.opt.timestep * spec.frame_skip)
+        # The control period is the XML's (Gymnasium's), whatever the profile's substep.
+        self.dt = float(base.opt.timestep * spec.frame_skip)
+        self.num_substeps = spec.frame_skip * prof.substeps_per_frame
         self._main_body = (
             None
             if spec.main_body is None
@@ -315,7 +317,8 @@ class MaMuJoCoEnv(Environment):
     def step(
         self, key: chex.PRNGKey, state: MaMuJoCoState, actions: jax.Array
     ) -> tuple[MaMuJoCoState, TimeStep]:
-        """Advance ``frame_skip`` physics substeps.
+        """Advance ``num_substeps`` physics substeps (``frame_skip`` times the profile's
+        ``substeps_per_frame``), i.e. one control period ``dt``.
 
         Args:
             key: unused (the dynamics are deterministic); kept for the common API.
@@ -328,7 +331,7 @@ class MaMuJoCoEnv(Environment):
         actions = self.sanitize_actions(actions)
         data = state.data.replace(ctrl=self.ctrl(actions))
         x_before = self.forward_position(data)
-        data = physics.substeps(m, data, spec.frame_skip)
+        data = physics.substeps(m, data, self.num_substeps)
         if self._needs_cfrc_ext:
             # Gymnasium calls mj_rnePostConstraint after mj_step to fill cfrc_ext.
             data = mjx.rne_postconstraint(m, data)

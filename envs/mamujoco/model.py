@@ -14,18 +14,26 @@ Profiles (what :func:`apply_profile` changes on a copy of the compiled ``mujoco.
     ``vmap``, until the slowest environment of the batch converges.
 
 ``"fast"`` (the default, for training)
-    * the XML's integrator (RK4 for Ant and Walker2d, Euler for HalfCheetah), timestep and
-      frame skip: on the Ant, semi-implicit Euler at the XML's 0.01 s made the robot bounce
-      off its soft contacts and fall within ~20 steps, so the integrator is not traded.
-    * Newton solver with few iterations (``iterations``/``ls_iterations`` per task, Ant 1/4
-      as brax's tuned MJX ant, Walker2d 2/4, HalfCheetah 4/6): the solver warm-starts from
-      the previous substep's ``qacc_warmstart``, which the env state carries.
+    * integrator and substep per task, the control period ``dt = timestep * frame_skip``
+      always Gymnasium's (Ant 0.05 s, HalfCheetah 0.05 s, Walker2d 0.008 s), so rewards
+      (velocity from ``dt``), observations and episode lengths mean the same:
+      Ant: semi-implicit Euler at half the XML's timestep, 0.005 s x 10 substeps (the
+      XML's RK4 at 0.01 s x 5 costs 20 ``forward`` passes a step, this 10);
+      Walker2d: Euler at the XML's 0.002 s x 4 (RK4: 16 passes); HalfCheetah: the XML's
+      Euler, 0.01 s x 5. ``SolverProfile.substeps_per_frame`` divides the timestep and
+      multiplies the substeps. (The first fast profile kept RK4 because Euler at 0.01 s with
+      brax's 1 solver iteration made the Ant bounce off its soft contacts and fall within
+      ~5-20 steps: the cause was the single iteration, RK4 solves 4 times a substep. With
+      4 iterations Euler holds; the half step keeps random-action episodes near C's.)
+    * Newton solver with few iterations (``iterations``/``ls_iterations`` per task: Ant 4/4,
+      Walker2d 2/4, HalfCheetah 4/6): the solver warm-starts from the previous substep's
+      ``qacc_warmstart``, which the env state carries.
     * contact filtering: only the geoms that touch the floor in practice keep their
       ``contype`` (the task lists them by name: the Ant's torso and four lower legs, the
       cheetah's torso, head, shins and feet, the walker's legs and feet); the others get
       ``contype = conaffinity = 0``. Body-body contacts are already off in these XMLs.
-    Fidelity of ``fast`` against ``reference`` is measured (returns of fixed policies), not
-    assumed; see ``experiments/bench_envs_mamujoco.py`` and its results JSON.
+    Fidelity of ``fast`` against MuJoCo C is measured (20-episode returns of two fixed
+    policies, within 5% on every task), not assumed; see ``experiments/bench_envs_mamujoco.py`` and its results JSON.
 """
 
 from __future__ import annotations
@@ -52,6 +60,10 @@ class SolverProfile:
     """Maximum constraint-solver iterations per substep."""
     ls_iterations: int | None = None
     """Maximum line-search iterations per solver iteration."""
+    substeps_per_frame: int = 1
+    """Physics substeps per Gymnasium frame: the timestep becomes the XML's divided by this
+    and the env runs ``frame_skip * substeps_per_frame`` substeps per step, so the control
+    period ``dt = timestep * frame_skip`` (and the reward's velocity) is the XML's."""
     contact_geoms: tuple[str, ...] | None = None
     """Geoms allowed to collide (with the floor); all other non-floor geoms are disabled."""
     floor_geom: str = "floor"
@@ -85,6 +97,12 @@ def load_model(xml_file: str) -> mujoco.MjModel:
 def apply_profile(model: mujoco.MjModel, profile: SolverProfile) -> mujoco.MjModel:
     """A copy of ``model`` with ``profile``'s settings applied (see the module docstring)."""
     m = copy.copy(model)
+    if not isinstance(profile.substeps_per_frame, int) or profile.substeps_per_frame < 1:
+        raise ValueError(
+            f"profile {profile.name!r}: substeps_per_frame must be an int >= 1, "
+            f"got {profile.substeps_per_frame!r}"
+        )
+    m.opt.timestep = model.opt.timestep / profile.substeps_per_frame
     if profile.integrator is not None:
         if profile.integrator not in _INTEGRATORS:
             raise ValueError(

@@ -54,13 +54,20 @@ ANT_2X4 = TaskSpec(
     healthy_z_range=(0.2, 1.0),
     reset_noise_scale=0.1,
     qvel_noise="normal",
-    # Measured (20 episodes per policy, experiments/results/bench_envs_mamujoco_fidelity.json):
-    # RK4 + 1/4 iterations + these contacts keeps the gait / linear mean returns within
-    # +0.8% / -1.8% of MuJoCo C; semi-implicit Euler at the same timestep made the Ant bounce
-    # off its soft contacts and fall within ~20 steps (returns -98%).
+    # Measured (20 episodes per policy, experiments/results/bench_envs_mamujoco_fidelity.json,
+    # and a MuJoCo C screen of the same settings): semi-implicit Euler at half the XML's
+    # timestep (0.005 s x 10 substeps, dt 0.05 s unchanged) with 4/4 Newton iterations. With
+    # 1 iteration per substep (brax's ant setting) Euler let the robot bounce off its soft
+    # contacts and leave the health range within ~5-10 steps (returns -99%; 2 iterations:
+    # -63% / -32% in C); RK4 got away with 1 iteration because it solves 4 times a substep.
+    # Euler at the XML's 0.01 s with 4 iterations keeps the two policies' returns too, but
+    # under uniform random actions its episodes end after 62 steps against C's 149
+    # (0.005 s: 126), so the half step is kept for exploration-heavy training.
     fast_profile=SolverProfile(
         name="fast",
-        iterations=1,
+        integrator="euler",
+        substeps_per_frame=2,
+        iterations=4,
         ls_iterations=4,
         contact_geoms=(
             "torso_geom",
@@ -108,8 +115,12 @@ WALKER2D_2X3 = TaskSpec(
     healthy_angle_range=(-1.0, 1.0),
     reset_noise_scale=5e-3,
     qvel_noise="uniform",
-    fast_profile=SolverProfile(  # keeps the XML's RK4 (Euler untested for fidelity)
+    # Semi-implicit Euler at the XML's 0.002 s (4 forward passes per step instead of RK4's
+    # 16): returns of both policies within 2% of MuJoCo C, and random-action episodes as
+    # long as C's (measured; see the Ant's note).
+    fast_profile=SolverProfile(
         name="fast",
+        integrator="euler",
         iterations=2,
         ls_iterations=4,
         contact_geoms=("foot_geom", "foot_left_geom", "leg_geom", "leg_left_geom"),

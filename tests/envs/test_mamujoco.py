@@ -16,6 +16,8 @@
 
 from __future__ import annotations
 
+import time
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -320,22 +322,72 @@ def test_reset_noise_matches_v5_distribution():
         assert len(np.unique(noise_q[:, 0])) == len(keys)
 
 
-def test_fast_profile_runs_an_episode_chunk():
-    """The default (fast) profile: a jitted scan of steps stays finite and healthy-ish."""
-    env = envs.make("mamujoco/ant_2x4")
-    assert env.profile == "fast" and env.mj_model.opt.iterations == 1
+def test_fast_profile_settings_keep_the_control_period():
+    """Fast profile: Euler (Ant at half the XML's timestep, twice the substeps), the
+    Gymnasium dt, filtered contacts; a bad substeps_per_frame fails clearly."""
+    expected = {  # (integrator, timestep, substeps, dt, iterations)
+        "mamujoco/ant_2x4": (mujoco.mjtIntegrator.mjINT_EULER, 0.005, 10, 0.05, 4),
+        "mamujoco/halfcheetah_2x3": (mujoco.mjtIntegrator.mjINT_EULER, 0.01, 5, 0.05, 4),
+        "mamujoco/walker2d_2x3": (mujoco.mjtIntegrator.mjINT_EULER, 0.002, 4, 0.008, 2),
+    }
+    for env_id, (integrator, timestep, substeps, dt, iterations) in expected.items():
+        fast, ref = envs.make(env_id), envs.make(env_id, profile="reference")
+        assert fast.profile == "fast"
+        m = fast.mj_model
+        assert m.opt.integrator == integrator and m.opt.iterations == iterations
+        np.testing.assert_allclose(m.opt.timestep, timestep, rtol=1e-12)
+        assert fast.num_substeps == substeps and ref.num_substeps == ref.spec.frame_skip
+        np.testing.assert_allclose([fast.dt, ref.dt], dt, rtol=1e-12)
+        assert ref.mj_model.opt.iterations == 100
+        assert np.sum(m.geom_contype != 0) < np.sum(ref.mj_model.geom_contype != 0)
+    from envs.mamujoco import model as model_lib
 
-    @jax.jit
-    def run(key):
-        state, ts = env.reset(key)
+    with pytest.raises(ValueError, match="substeps_per_frame"):
+        model_lib.apply_profile(
+            model_lib.load_model("ant.xml"),
+            model_lib.SolverProfile(name="bad", substeps_per_frame=0),
+        )
 
-        def body(state, k):
-            state, ts = env.step(k, state, env.sample_actions(k))
-            return state, (ts.reward[0], ts.terminated, jnp.all(jnp.isfinite(ts.obs)))
 
-        return jax.lax.scan(body, state, jax.random.split(key, 20))[1]
+@pytest.fixture(scope="module")
+def fast_steps():
+    """Per task: the fast-profile env, its AOT-compiled step and the compile seconds."""
+    out = {}
+    for env_id in TASKS:
+        env = envs.make(env_id)
+        state = jax.eval_shape(env.reset, jax.random.key(0))[0]
+        actions = jnp.zeros((env.num_agents, env.act_dim), jnp.float32)
+        start = time.perf_counter()
+        step = jax.jit(env.step).lower(jax.random.key(0), state, actions).compile()
+        out[env_id] = env, step, time.perf_counter() - start
+    return out
 
-    rewards, terminated, finite = run(jax.random.key(0))
-    assert np.all(finite) and np.all(np.isfinite(rewards))
-    # the Ant's first 20 random steps: alive reward 1 dominates, no contact-cost blow-ups
+
+# The issue's bound. Measured on the 2 shared CI cores (fast profile, load average ~6):
+# Ant ~20 s, Walker2d ~21 s, HalfCheetah ~? s (RK4 Ant: 43-158 s). XLA compiles one program
+# on one thread, so other load slows it little; the margin is ~2x.
+COMPILE_BOUND_S = 60.0
+
+
+@pytest.mark.parametrize("env_id", list(TASKS))
+def test_fast_step_compiles_within_60_s_on_cpu(env_id, fast_steps):
+    _, _, seconds = fast_steps[env_id]
+    assert seconds < COMPILE_BOUND_S, f"{env_id}: jit(step) compile took {seconds:.1f} s"
+
+
+def test_fast_profile_runs_an_episode_chunk(fast_steps):
+    """The default (fast) profile: 20 random steps of the Ant stay finite and up."""
+    env, step, _ = fast_steps["mamujoco/ant_2x4"]
+    state, _ = jax.jit(env.reset)(jax.random.key(0))
+    sample = jax.jit(env.sample_actions)
+    rewards, terminated = [], []
+    for k in jax.random.split(jax.random.key(1), 20):
+        state, ts = step(k, state, sample(k))
+        assert np.all(np.isfinite(ts.obs))
+        rewards.append(float(ts.reward[0]))
+        terminated.append(bool(ts.terminated))
+    assert np.all(np.isfinite(rewards))
+    # the Ant's first 20 random steps: alive reward 1 dominates, no contact-cost blow-ups,
+    # and it stays up (Euler with 1 solver iteration bounced it out of range in ~5 steps)
     assert np.all(np.abs(rewards) < 20)
+    assert not any(terminated[:10])
