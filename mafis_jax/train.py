@@ -397,6 +397,9 @@ class TrainResult:
     evaluation: dict[str, Any] | None
     finished: bool = True
     """False when ``time_limit_s`` stopped the run early (rerun to resume)."""
+    final_stats: Any = None
+    """The final evaluation's per-episode ``EpisodeStats`` (fields [S, E]) behind
+    ``evaluation`` (callers slice it, e.g. Table 1's first 10 episodes per seed), or None."""
 
 
 # config.json keys that must agree when a run directory is resumed
@@ -603,12 +606,14 @@ def run_training(
             evaluation=None,
             finished=False,
         )
+    final_stats = None
     if final_evaluator is not None:
-        stats = evaluate(final_evaluator, step)
-        evaluation = summarize(stats, step=step, source="train")
+        final_stats = evaluate(final_evaluator, step)
+        evaluation = summarize(final_stats, step=step, source="train")
         write_eval(run_dir, evaluation)
     return TrainResult(
-        run_dir=run_dir, state=state, num_updates=step, metrics=last, evaluation=evaluation
+        run_dir=run_dir, state=state, num_updates=step, metrics=last, evaluation=evaluation,
+        final_stats=final_stats,
     )
 
 
