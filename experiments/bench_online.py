@@ -9,18 +9,37 @@ counted). In the same command this also times the update alone (the offline chun
 
 Throughput does not depend on what the demonstrations contain, so without a shipped
 ``experiments/data/<task>.h5`` it uses uniformly random demonstrations of the same shapes.
+The env is ``envs.make(task, **preset.env_options)``: MaMuJoCo's default ``profile="fast"``,
+whatever that profile is at run time (recorded in the JSON).
 
-    python experiments/bench_online.py                         # Ant 2x4, paper settings
+Both programs (the online chunk and the offline chunk) are compiled ahead of time in two
+threads at once (XLA compiles outside the GIL), then the update alone (the baseline) and
+the online loop are timed in that order; the JSON is rewritten after each phase (its
+``status`` says how far it got), so a command stopped by its time limit still returns what
+it measured.
+
+GPU command (one H100; <= 240 s wall with pip and compile; the lead carries ``.whl``)::
+
+    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl && export PYTHONPATH=/tmp/site:$PWD || exit; nvidia-smi -L; export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache; timeout 215 python3 experiments/bench_online.py --updates 50 --repeats 3 --out $OUT/bench_online_mamujoco_ant_2x4_gpu.json; echo "bench rc=$?"; tar czf $OUT/jax_cache_bench_online.tgz -C /tmp jax_cache; ls -la $OUT
+
+then copy ``bench_online_mamujoco_ant_2x4_gpu.json`` from the files into experiments/results/.
+If ``status`` is not ``done`` (the online compile outlasted the limit; on this 2-core CPU
+under load it took 300 s with the RK4 Ant profile), rerun with ``timeout 560`` in place of
+``timeout 215``, after unpacking the tarball into ``.jax_cache/`` of the tree, carrying
+``.jax_cache`` and exporting ``JAX_COMPILATION_CACHE_DIR=$PWD/.jax_cache`` (what compiled
+before is then read from the cache). CPU smoke (the same code path, small shapes)::
+
+    python experiments/bench_online.py --task mamujoco/halfcheetah_2x3 --profile quick --updates 5 --repeats 1 --out /tmp/bo.json
     python experiments/bench_online.py --task mpe/simple_spread --profile quick --updates 20
 """
 
 from __future__ import annotations
 
 import json
-import os
 import statistics
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -53,8 +72,10 @@ class BenchArgs:
     """Timed chunks (median reported) after the compiling one."""
     demo_episodes: int = 2
     """Random demonstration episodes when the task has no shipped data."""
+    buffer_capacity: int | None = None
+    """Override the preset's replay capacity (to check that a write costs O(rows), not O(capacity))."""
     out: Path | None = None
-    """Results JSON (default: experiments/results/online_throughput_<task>_<platform>.json)."""
+    """Results JSON (default: experiments/results/bench_online_<task>_<platform>.json)."""
 
 
 def _demos(env, args: BenchArgs):
@@ -67,18 +88,46 @@ def _demos(env, args: BenchArgs):
     return random_demonstrations(env, jax.random.key(0), args.demo_episodes), f"random x {args.demo_episodes}"
 
 
-def _time(fn, state, keys, data, n, repeats):
+def _physics(env) -> dict | None:
+    """The MJX solver settings the env runs with (MaMuJoCo), for the record."""
+    model = getattr(env, "mj_model", None)
+    if model is None:
+        return None
+    import mujoco
+
+    opt = model.opt
+    return {"integrator": mujoco.mjtIntegrator(opt.integrator).name, "timestep": float(opt.timestep),
+            "iterations": int(opt.iterations), "ls_iterations": int(opt.ls_iterations),
+            "substeps_per_env_step": int(getattr(env, "num_substeps", getattr(env.spec, "frame_skip", 0)))}
+
+
+def _compile(fn, *example):
+    """Ahead-of-time compile ``fn`` for ``example``: (compiled, seconds)."""
     t0 = time.perf_counter()
-    state, m = fn(state, keys, jnp.asarray(0, jnp.int32), data)
+    compiled = fn.lower(*example).compile()
+    return compiled, time.perf_counter() - t0
+
+
+def _time(compiled, state, keys, data, n, repeats):
+    """One warm-up call, then ``repeats`` timed calls: (warm-up s, median s, all s, state)."""
+    t0 = time.perf_counter()
+    state, m = compiled(state, keys, jnp.asarray(0, jnp.int32), data)
     jax.block_until_ready(m)
-    compile_s = time.perf_counter() - t0
+    warmup_s = time.perf_counter() - t0
     times = []
     for r in range(repeats):
         t0 = time.perf_counter()
-        state, m = fn(state, keys, jnp.asarray((r + 1) * n, jnp.int32), data)
+        state, m = compiled(state, keys, jnp.asarray((r + 1) * n, jnp.int32), data)
         jax.block_until_ready(m)
         times.append(time.perf_counter() - t0)
-    return compile_s, statistics.median(times), times
+    return warmup_s, statistics.median(times), times, state
+
+
+def _write(out: Path, result: dict) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result, indent=1) + "\n")
+    tmp.replace(out)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -89,13 +138,15 @@ def main(argv: list[str] | None = None) -> int:
     from envs import make
     from mafis_jax.algos.mafis import make_explore_step, make_mafis
     from mafis_jax.config import RunConfig
+    from mafis_jax.hardware import device_name
     from mafis_jax.train import load_preset, make_train_chunk, online_program, seed_keys, split_root
     from mafis_jax.types import EnvSpec
 
     args = tyro.cli(BenchArgs, args=argv, prog="experiments/bench_online.py")
     preset = load_preset(args.task)
     cfg, _ = preset.profile(args.profile)
-    online = preset.online if args.num_envs is None else dataclasses.replace(preset.online, num_envs=args.num_envs)
+    over = {k: v for k, v in (("num_envs", args.num_envs), ("buffer_capacity", args.buffer_capacity)) if v}
+    online = dataclasses.replace(preset.online, **over)
     env = make(args.task, **preset.env_options)
     spec = EnvSpec.from_env(env)
     algo = make_mafis(cfg, spec)
@@ -104,49 +155,82 @@ def main(argv: list[str] | None = None) -> int:
     keys = jax.vmap(split_root)(seed_keys(RunConfig(num_seeds=args.seeds)))
     program = online_program(algo, make_explore_step(cfg, spec), env, online)
     state = jax.jit(jax.vmap(program.init, in_axes=(0, None)))(keys.init, data)
+    learner = jax.jit(jax.vmap(algo.init, in_axes=(0, None)))(keys.init, data)
     vm = lambda chunk: jax.jit(jax.vmap(chunk, in_axes=(0, 0, None, None)), donate_argnums=(0,))
     n = args.updates
-    on_compile, on_s, on_times = _time(vm(program.make_chunk(n)), state, keys.train, data, n, args.repeats)
-    learner = jax.jit(jax.vmap(algo.init, in_axes=(0, None)))(keys.init, data)
-    off_compile, off_s, off_times = _time(vm(make_train_chunk(algo, n)), learner, keys.train, data, n, args.repeats)
+    start = jnp.asarray(0, jnp.int32)
 
     dev = jax.devices()[0]
-    ups = n / on_s
+    out = args.out or REPO / "experiments" / "results" / (
+        f"bench_online_{args.task.replace('/', '_')}_{dev.platform}.json")
     result = {
         "task": args.task,
-        "device": f"{dev.device_kind} ({dev.platform})" if dev.platform != "cpu" else f"CPU ({os.cpu_count()} cores)",
+        "device": device_name(),
         "jax_version": jax.__version__,
         "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
         "profile": args.profile,
+        "env_options": dict(preset.env_options),
+        "env_profile": getattr(env, "profile", None),
+        "env_physics": _physics(env),
         "online": online.to_dict(),
         "batch": {"expert": cfg.batch_size, "replay": cfg.batch_size},
         "sgld": {"num_samples": cfg.sgld.num_samples, "num_steps": cfg.sgld.num_steps,
                  "implementation": cfg.sgld.implementation, "precision": cfg.sgld.precision},
+        "critic_hidden": list(cfg.network.critic_hidden),
+        "mixer_hidden": list(cfg.network.mixer_hidden),
         "seeds": args.seeds,
         "updates_per_chunk": n,
+        "repeats": args.repeats,
         "data": data_note,
-        "online_loop": {
-            "compile_s": round(on_compile, 1), "chunk_s_median": round(on_s, 4),
-            "chunk_s": [round(t, 4) for t in on_times],
-            "updates_per_second_per_seed": round(ups, 2),
-            "env_steps_per_second_per_seed": round(ups * online.transitions_per_update, 1),
-            "env_steps_per_second_all_seeds": round(ups * online.transitions_per_update * args.seeds, 1),
-            "ms_per_update": round(1000 * on_s / n, 3),
-        },
-        "update_only": {
-            "compile_s": round(off_compile, 1), "chunk_s_median": round(off_s, 4),
-            "updates_per_second_per_seed": round(n / off_s, 2), "ms_per_update": round(1000 * off_s / n, 3),
-        },
         "authors_critic_update_ms": AUTHORS_CRITIC_UPDATE_MS,
-        "speedup_vs_authors_update_only": round(AUTHORS_CRITIC_UPDATE_MS / (1000 * on_s / n), 2),
-        "note": "speedup = the authors' critic update time (105.7 ms, no env steps) over our whole online "
-        "update (5 steps of every env, buffer writes, expert+replay batch, SGLD, the gradient step): a lower bound "
-        "on the speedup over their loop",
+        "status": "compiling",
     }
-    out = args.out or REPO / "experiments" / "results" / (
-        f"online_throughput_{args.task.replace('/', '_')}_{dev.platform}.json")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1) + "\n")
+    _write(out, result)
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(2) as pool:  # both compiles at once: XLA releases the GIL
+        on_job = pool.submit(_compile, vm(program.make_chunk(n)), state, keys.train, start, data)
+        off_job = pool.submit(_compile, vm(make_train_chunk(algo, n)), learner, keys.train, start, data)
+        (on_fn, on_compile), (off_fn, off_compile) = on_job.result(), off_job.result()
+    result["compile_s"] = {"online": round(on_compile, 1), "update_only": round(off_compile, 1),
+                           "both_wall": round(time.perf_counter() - t0, 1),
+                           "note": "the two programs compiled concurrently in two threads"}
+    result["status"] = "compiled"
+    _write(out, result)
+
+    off_warm, off_s, off_times, _ = _time(off_fn, learner, keys.train, data, n, args.repeats)
+    result["update_only"] = {
+        "warmup_call_s": round(off_warm, 3), "chunk_s_median": round(off_s, 4),
+        "chunk_s": [round(t, 4) for t in off_times],
+        "updates_per_second_per_seed": round(n / off_s, 2), "ms_per_update": round(1000 * off_s / n, 3),
+        "what": "the offline chunk: B expert transitions per update, SGLD, the gradient step (the baseline)",
+    }
+    result["status"] = "update_only timed"
+    _write(out, result)
+
+    on_warm, on_s, on_times, state = _time(on_fn, state, keys.train, data, n, args.repeats)
+    ups = n / on_s
+    ms = 1000 * on_s / n
+    result["online_loop"] = {
+        "warmup_call_s": round(on_warm, 3), "chunk_s_median": round(on_s, 4),
+        "chunk_s": [round(t, 4) for t in on_times],
+        "updates_per_second_per_seed": round(ups, 2),
+        "env_steps_per_second_per_seed": round(ups * online.transitions_per_update, 1),
+        "env_steps_per_second_all_seeds": round(ups * online.transitions_per_update * args.seeds, 1),
+        "ms_per_update": round(ms, 3),
+        "buffer_rows_after": int(jax.device_get(state.buffer.count)[0]),
+        "what": "per update: 5 steps of every env (SGLD behaviour policy, buffer writes), then B expert + "
+        "B replay transitions, SGLD, the gradient step",
+    }
+    result["online_over_update_only"] = round(ms / (1000 * off_s / n), 2)
+    result["speedup_vs_authors_update_only"] = round(AUTHORS_CRITIC_UPDATE_MS / ms, 2)
+    result["target_speedup"] = 25.0
+    result["target_met"] = bool(AUTHORS_CRITIC_UPDATE_MS / ms >= 25.0)
+    result["note"] = (
+        "speedup = the authors' critic update time (105.7 ms, no env steps) over our whole online update "
+        "(5 steps of every env, buffer writes, expert+replay batch, SGLD, the gradient step): a lower bound on "
+        "the speedup over their loop, which also steps Python envs between updates")
+    result["status"] = "done"
+    _write(out, result)
     print(json.dumps(result, indent=1))
     return 0
 
