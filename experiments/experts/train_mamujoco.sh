@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Train the three MaMuJoCo experts (centralized Gaussian PPO, obs_mode global, fast profile)
 # concurrently on ONE GPU: three processes, 30% of the GPU memory each, each with a
-# wall-clock training budget (seconds, compile included; default 400). When the budget runs
+# wall-clock training budget (seconds, compile included; default 380). When the budget runs
 # out each run evaluates its deterministic policy (100 episodes), writes eval.json and
 # experiments/results/experts/<task>.{json,png}, and keeps its learner checkpoint.
 # Running it again resumes every run (without env state: envs re-reset, not bitwise; the
@@ -12,8 +12,9 @@
 #                                 eval.json), to unpack in experiments/experts/
 #   $OUT/logs_results.tar.gz      the three logs and experiments/results/experts/mamujoco_*
 #
-# Device command (from the repo root; carry [".whl"]; timeout_s 590; ~520 s):
-#   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl && export PYTHONPATH=/tmp/site:$PWD || exit; nvidia-smi -L; bash experiments/experts/train_mamujoco.sh 400
+# Device command (from the repo root; carry [".whl"]; timeout_s 600; expected ~500 s: pip ~20 s,
+# start + init compile ~30 s, 380 s budget (first-chunk compile included), eval ~60 s, packing):
+#   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl && export PYTHONPATH=/tmp/site:$PWD || exit; nvidia-smi -L; bash experiments/experts/train_mamujoco.sh 380
 # Afterwards, on this machine:
 #   for t in ant_2x4 halfcheetah_2x3 walker2d_2x3; do tar -xzf <files_at>/mamujoco_$t.tar.gz -C experiments/experts; done
 #   tar -xzf <files_at>/logs_results.tar.gz     # logs in experiments/experts/logs/, results in place
@@ -24,7 +25,7 @@
 # experiments/experts), RESULTS_DIR (default experiments/results/experts), EXPERT_ARGS
 # (extra `mafis expert` flags, e.g. "--num-envs 4 --chunk-updates 1 --eval-episodes 1").
 set -uo pipefail
-budget=${1:-400}
+budget=${1:-380}
 read -r -a tasks <<< "${TASKS:-ant_2x4 halfcheetah_2x3 walker2d_2x3}"
 dir=${EXPERTS_DIR:-experiments/experts}
 results=${RESULTS_DIR:-experiments/results/experts}

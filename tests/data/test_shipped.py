@@ -1,5 +1,11 @@
 """Every shipped dataset loads, fits its env, and its recorded expert return matches a fresh
-evaluation of the shipped expert (DESIGN.md "Shipped artifacts"; issue 5's done-when)."""
+evaluation of the shipped expert (DESIGN.md "Shipped artifacts"; issue 5's done-when).
+
+MPE: a fresh rollout of all 100 episodes with the recorded seed (seconds). MaMuJoCo: the
+default run checks that the shipped expert's deterministic policy reproduces every recorded
+action from the recorded observation (no physics); the fresh 20-episode MJX rollout (minutes
+of compile and 1000-step episodes on CPU) is behind the ``slow`` marker.
+"""
 
 from pathlib import Path
 
@@ -9,47 +15,78 @@ import pytest
 
 from envs import make
 from mafis_jax import load_policy
-from mafis_jax.data import load_demonstrations_with_meta
+from mafis_jax.data import demos_meta, load_demonstrations_with_meta
 from mafis_jax.rollout import rollout
 
 ROOT = Path(__file__).parents[2]
 DATA = ROOT / "experiments" / "data"
 MPE_TASKS = ("mpe_simple_spread", "mpe_simple_reference", "mpe_simple_speaker_listener")
+MAMUJOCO_TASKS = ("mamujoco_ant_2x4", "mamujoco_halfcheetah_2x3", "mamujoco_walker2d_2x3")
 # The paper's experts (Table 1), 24-step mean-over-agents convention.
 PAPER_EXPERT_24 = {"mpe_simple_spread": -11.44, "mpe_simple_reference": -12.98, "mpe_simple_speaker_listener": -8.50}
 SHIPPED = sorted(p.stem for p in DATA.glob("*.h5")) if DATA.is_dir() else []
+SHIPPED_MAMUJOCO = [t for t in SHIPPED if t.startswith("mamujoco_")]
 
 
-def test_mpe_datasets_are_shipped():
+def _env_id(task: str) -> str:
+    return task.replace("_", "/", 1)
+
+
+def _load(task):
+    path = DATA / f"{task}.h5"
+    meta = demos_meta(path)
+    env = make(_env_id(task), **meta.get("env_options", {}))
+    demos, meta = load_demonstrations_with_meta(path, env)
+    return env, demos, meta
+
+
+def test_datasets_are_shipped():
     missing = [t for t in MPE_TASKS if t not in SHIPPED]
     assert not missing, f"missing shipped demonstrations: {missing} in {DATA}"
 
 
 @pytest.mark.parametrize("task", SHIPPED)
 def test_shipped_dataset(task):
-    path = DATA / f"{task}.h5"
-    env_id = task.replace("_", "/", 1)
-    from mafis_jax.data import demos_meta
-
-    meta = demos_meta(path)
-    env = make(env_id, **meta.get("env_options", {}))
-    demos, meta = load_demonstrations_with_meta(path, env)
+    env_id = _env_id(task)
+    env, demos, meta = _load(task)
     assert meta["env_id"] == env_id
     assert demos.num_episodes == meta["num_episodes"]
     assert demos.num_episodes == (100 if env_id.startswith("mpe/") else 20)
     np.testing.assert_allclose(demos.returns().mean(), meta["expert_return_mean"], rtol=1e-5)
     np.testing.assert_allclose(demos.returns(24).mean(), meta["expert_return_24_mean"], rtol=1e-5)
-
-    expert = ROOT / meta["expert"]
-    policy = load_policy(expert)
+    policy = load_policy(ROOT / meta["expert"])
     assert policy.env_id == env_id
+    assert meta["expert_step"] == policy.info["step"], "the dataset was recorded from another checkpoint"
+    if env_id.startswith("mamujoco/"):
+        assert meta["obs_mode"] == "global" and meta["env_options"]["profile"] == "fast"
+        # The deterministic expert maps each recorded observation to the recorded action.
+        obs, mask = demos.obs[:, :-1][demos.mask], demos.mask
+        act = jax.jit(jax.vmap(lambda o: policy.step_fn(policy.params, jax.random.key(0), (), o, None, True)[1]))(obs)
+        np.testing.assert_allclose(np.asarray(act), demos.actions[mask], atol=1e-5)
+        return
+    _check_fresh_rollout(env, demos, meta, policy)
+
+
+def _check_fresh_rollout(env, demos, meta, policy):
     fresh, stats = rollout(env, policy.step_fn, policy.init_carry_fn, policy.params,
                            jax.random.key(meta["seed"]), demos.num_episodes)
     # Same seed, same deterministic policy: the same episodes up to float rounding on
-    # another CPU (MPE contacts amplify rounding, so returns get a small tolerance).
-    np.testing.assert_allclose(float(np.mean(stats.returns)), meta["expert_return_mean"], rtol=2e-3, atol=2e-3)
-    agree = (np.asarray(fresh.actions) == demos.actions)[demos.mask].mean()
-    assert agree > 0.98, agree
+    # another CPU (contacts amplify rounding, so returns get a small tolerance: 1000-step
+    # MuJoCo episodes more than 25-step MPE ones).
+    rtol = 2e-3 if env.num_actions is not None else 1e-2
+    np.testing.assert_allclose(float(np.mean(stats.returns)), meta["expert_return_mean"], rtol=rtol, atol=2e-3)
+    if env.num_actions is not None:
+        agree = (np.asarray(fresh.actions) == demos.actions)[demos.mask].mean()
+        assert agree > 0.98, agree
+    else:  # the first steps agree closely; chaos may separate long episodes later
+        np.testing.assert_allclose(np.asarray(fresh.obs)[:, :50], demos.obs[:, :50], atol=1e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", SHIPPED_MAMUJOCO)
+def test_shipped_mamujoco_dataset_fresh_rollout(task):
+    env, demos, meta = _load(task)
+    _check_fresh_rollout(env, demos, meta, load_policy(ROOT / meta["expert"]))
 
 
 # Shipped experts known to fall short of the paper's; strict, so shipping a better one
