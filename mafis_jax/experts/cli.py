@@ -182,6 +182,7 @@ def collect(expert: Path, episodes: int, out: Path, seed: int = 0, command: str 
 
     from envs import make
     from mafis_jax.data import make_meta, save_demonstrations
+    from mafis_jax.experts.runner import solver_profile
     from mafis_jax.policy import load_policy
     from mafis_jax.rollout import rollout
 
@@ -204,6 +205,7 @@ def collect(expert: Path, episodes: int, out: Path, seed: int = 0, command: str 
         expert_return_24_std=float(r24.std()),
         seed=seed,
         command=command,
+        env_profile=solver_profile(env),
     )
     save_demonstrations(out, demos.to_numpy(), meta)
     return meta

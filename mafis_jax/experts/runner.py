@@ -77,6 +77,16 @@ def evaluate_expert(env, algo: PPO, params, key, num_episodes: int) -> dict[str,
     }
 
 
+def solver_profile(env) -> dict[str, Any] | None:
+    """The resolved MJX solver settings of a MaMuJoCo env (what ``profile="fast"`` meant when
+    a run trained or a dataset was recorded); None for other envs."""
+    spec, name = getattr(env, "spec", None), getattr(env, "profile", None)
+    prof = getattr(spec, "fast_profile", None) if name == "fast" else None
+    if prof is None or not dataclasses.is_dataclass(prof):
+        return None
+    return json.loads(json.dumps(dataclasses.asdict(prof), default=str))
+
+
 def _has_tensorboard() -> bool:
     try:
         import tensorboardX  # noqa: F401
@@ -161,6 +171,7 @@ def train_expert(
         "run": {"seed": seed, "num_seeds": num_seeds},
         "policy_seed": 0,
         "version": mafis_jax.__version__,
+        "env_profile": solver_profile(env),
     }
     if (run_dir / checkpoint.CONFIG_FILE).is_file():
         old = checkpoint.read_config(run_dir)
