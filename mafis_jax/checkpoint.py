@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
@@ -62,8 +63,24 @@ def _is_key(x: Any) -> bool:
 
 
 def _to_storable(tree: Any) -> Any:
-    """Typed keys -> uint32 key data; everything else -> an array."""
-    return jax.tree.map(lambda x: jax.random.key_data(x) if _is_key(x) else np.asarray(x), tree)
+    """Typed keys -> uint32 key data; everything else -> an array.
+
+    Zero-size arrays (e.g. MJX's ``act`` of a model without actuator activations, in an
+    online run's env state) become one-element placeholders, since orbax refuses to save
+    them; :func:`restore_checkpoint` rebuilds them from the target's shape.
+    """
+
+    def leaf(x):
+        if _is_key(x):
+            return jax.random.key_data(x)
+        x = np.asarray(x)
+        return np.zeros((1,), x.dtype) if x.size == 0 else x
+
+    return jax.tree.map(leaf, tree)
+
+
+def _is_empty(x: Any) -> bool:
+    return not _is_key(x) and 0 in tuple(np.shape(x))
 
 
 def _abstract_target(target: Any) -> Any:
@@ -78,6 +95,8 @@ def _abstract_target(target: Any) -> Any:
         if _is_key(x):
             s = jax.eval_shape(jax.random.key_data, x)
             return jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding)
+        if _is_empty(x):  # saved as a one-element placeholder (see _to_storable)
+            return jax.ShapeDtypeStruct((1,), x.dtype, sharding=sharding)
         if hasattr(x, "shape") and hasattr(x, "dtype"):
             return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding)
         return jax.ShapeDtypeStruct(np.shape(x), np.result_type(x), sharding=sharding)
@@ -174,11 +193,12 @@ def restore_checkpoint(run_dir: str | Path, target: Any, step: int | None = None
             ) from e
     finally:
         manager.close()
-    return jax.tree.map(
-        lambda t, x: jax.random.wrap_key_data(x, impl=_key_impl(t)) if _is_key(t) else x,
-        target,
-        restored,
-    )
+    def leaf(t, x):
+        if _is_key(t):
+            return jax.random.wrap_key_data(x, impl=_key_impl(t))
+        return jnp.zeros(t.shape, t.dtype) if _is_empty(t) else x
+
+    return jax.tree.map(leaf, target, restored)
 
 
 def write_config(run_dir: str | Path, config: dict[str, Any]) -> Path:
