@@ -10,9 +10,14 @@ actions drawn inside the scan (no auto-reset: every env steps its physics on eve
 terminated or not, which is what the time measures), carrying a reward sum so nothing is
 dead code. brax's MJX envs (``brax.envs.get_environment(name, backend="mjx")``, raw
 ``env.step``, no wrappers) run the same way in the same process as the speed anchor. All
-programs are lowered first and compiled concurrently in threads (XLA compiles release the
-GIL), then timed one after another: one warm-up call, then the median of ``repeats`` calls.
-env-steps/s = B * steps / seconds.
+programs are lowered first (most wanted first: fast profile and brax at 8192 envs, then the
+other sizes, the reference profile last) and compiled concurrently in threads (XLA compiles
+release the GIL); each is timed as soon as it is compiled: ``warmup`` untimed calls (>= 2:
+the first call after a compile can be several times slower), then the median of ``repeats``
+calls. env-steps/s = B * steps / seconds. Each row also records the fraction of envs whose
+final qpos is finite: a diverged (NaN) physics state can make MJX's solver exit early and
+look fast. ``--wall-budget-s`` bounds the whole run: what is not timed by then is listed under
+``not_finished``, failures under ``failed``, and the JSON is written after every program.
 
 Fidelity (``--mode fidelity``; CPU is enough). For each task, two fixed policies (an open-loop
 sine gait and a fixed random linear policy ``tanh(W s)`` on the global state), 20 episodes
@@ -26,6 +31,7 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import datetime
+import functools
 import json
 import os
 import statistics
@@ -75,10 +81,19 @@ class MamujocoBenchConfig:
     """batch sizes for the reference profile (default: batch_sizes)."""
     brax_batch_sizes: tuple[int, ...] | None = None
     """batch sizes for brax (default: batch_sizes)."""
-    repeats: int = 3
+    repeats: int = 5
     """timed calls per measurement; the median is reported."""
+    warmup: int = 2
+    """untimed calls before the timed ones (the first call after compile can be slow)."""
+    wall_budget_s: float | None = None
+    """stop waiting for compiles after this many seconds from the start of the throughput
+    run; programs not yet timed are listed under ``not_finished`` (the JSON is written)."""
     baselines: tuple[str, ...] = ("brax",)
     """speed anchors to time, where importable."""
+    variants: tuple[str, ...] = ()
+    """other fast-profile settings to time beside it (names in ``VARIANTS``)."""
+    variant_tasks: tuple[str, ...] = ("mamujoco/ant_2x4",)
+    variant_batch_sizes: tuple[int, ...] = (8192,)
     compile_threads: int = 12
     """programs compiled concurrently."""
     fidelity_episodes: int = 20
@@ -92,44 +107,90 @@ class MamujocoBenchConfig:
 # ---------------------------------------------------------------------------- throughput
 
 
+# Alternatives to a task's fast profile (fields of SolverProfile replaced), timed as
+# ``ours_variant_<name>`` to choose between settings in the same command.
+VARIANTS = {
+    # the first fast Ant profile: RK4 at the XML's timestep, 1 solver iteration
+    "rk4_1iter": dict(integrator="rk4", substeps_per_frame=1, iterations=1),
+    # Euler at the XML's timestep with the fast profile's iterations
+    "euler_full_step": dict(integrator="euler", substeps_per_frame=1),
+}
+
+
+# One env and one jitted step / reset per (task, profile), shared by every batch size: the
+# per-env step is traced once (jit caches its jaxpr) and only batched again per program, so
+# lowering the same task at another batch size skips MJX's Python tracing.
+@functools.cache
+def _ours_env(task: str, profile: str):
+    if profile.startswith("variant_"):
+        cls = type(envs.make(task))
+        prof = dataclasses.replace(cls.spec.fast_profile, **VARIANTS[profile[len("variant_") :]])
+        spec = dataclasses.replace(cls.spec, fast_profile=prof)
+        env = type(cls.__name__ + "Variant", (cls,), {"spec": spec})(profile="fast")
+    else:
+        env = envs.make(task, profile=profile)
+    return env, jax.jit(env.step), jax.jit(env.reset), jax.jit(env.sample_actions)
+
+
+@functools.cache
+def _brax_env(task: str):
+    from brax import envs as brax_envs
+
+    env = brax_envs.get_environment(BRAX_NAMES[task], backend="mjx")
+    return env, jax.jit(env.step), jax.jit(env.reset)
+
+
 def _ours_program(task: str, profile: str, batch: int, steps: int):
-    env = envs.make(task, profile=profile)
+    env, step, reset, sample = _ours_env(task, profile)
 
     def body(carry, key):
         state, total = carry
         keys = jax.random.split(key, batch)
-        actions = jax.vmap(env.sample_actions)(keys)
-        state, ts = jax.vmap(env.step)(keys, state, actions)
+        actions = jax.vmap(sample)(keys)
+        state, ts = jax.vmap(step)(keys, state, actions)
         return (state, total + ts.reward[:, 0]), None
 
     def run(carry, key):
         return jax.lax.scan(body, carry, jax.random.split(key, steps))[0]
 
     def init(key):
-        state, _ = jax.vmap(env.reset)(jax.random.split(key, batch))
+        state, _ = jax.vmap(reset)(jax.random.split(key, batch))
         return state, jnp.zeros((batch,), jnp.float32)
 
-    return init, run
+    return init, run, lambda carry: carry[0].data.qpos
 
 
 def _brax_program(task: str, batch: int, steps: int):
-    from brax import envs as brax_envs
-
-    env = brax_envs.get_environment(BRAX_NAMES[task], backend="mjx")
+    env, step, reset = _brax_env(task)
 
     def body(carry, key):
         state, total = carry
         actions = jax.random.uniform(key, (batch, env.action_size), minval=-1.0, maxval=1.0)
-        state = jax.vmap(env.step)(state, actions)
+        state = jax.vmap(step)(state, actions)
         return (state, total + state.reward), None
 
     def run(carry, key):
         return jax.lax.scan(body, carry, jax.random.split(key, steps))[0]
 
     def init(key):
-        return jax.vmap(env.reset)(jax.random.split(key, batch)), jnp.zeros((batch,), jnp.float32)
+        return jax.vmap(reset)(jax.random.split(key, batch)), jnp.zeros((batch,), jnp.float32)
 
-    return init, run
+    return init, run, lambda carry: carry[0].pipeline_state.qpos
+
+
+def _time_program(exe, init_exe, qpos_of, key, warmup: int, repeats: int):
+    """(seconds per timed call, finite-reward fraction, finite-qpos fraction) of one program."""
+    carry = jax.block_until_ready(exe(init_exe(key), key))
+    for i in range(warmup - 1):
+        carry = jax.block_until_ready(exe(carry, jax.random.fold_in(key, 1000 + i)))
+    times = []
+    for i in range(repeats):
+        start = time.perf_counter()
+        carry = jax.block_until_ready(exe(carry, jax.random.fold_in(key, i + 1)))
+        times.append(time.perf_counter() - start)
+    reward_ok = float(np.mean(np.isfinite(np.asarray(carry[1]))))
+    qpos_ok = float(np.mean(np.all(np.isfinite(np.asarray(qpos_of(carry))), axis=-1)))
+    return times, reward_ok, qpos_ok
 
 
 def run_throughput(cfg, dump=lambda partial: None) -> dict:
@@ -139,74 +200,179 @@ def run_throughput(cfg, dump=lambda partial: None) -> dict:
     baselines = getattr(cfg, "baselines", ("brax",))
     steps = getattr(cfg, "steps", 20)
     ref_steps = getattr(cfg, "reference_steps", 4)
-    repeats = getattr(cfg, "repeats", 3)
+    repeats = max(1, getattr(cfg, "repeats", 5))
+    warmup = max(1, getattr(cfg, "warmup", 2))
+    budget = getattr(cfg, "wall_budget_s", None)
     ref_batches = getattr(cfg, "reference_batch_sizes", None) or batches
     brax_batches = getattr(cfg, "brax_batch_sizes", None) or batches
     key = jax.random.key(0)
+    t_start = time.perf_counter()
 
-    jobs, skipped = [], {}
+    def over_budget() -> bool:
+        return budget is not None and time.perf_counter() - t_start > budget
+
+    jobs, skipped, failed, not_finished = [], {}, {}, []
     for task in tasks:
         for batch in batches:
             for profile in profiles:
                 n = steps if profile == "fast" else ref_steps
                 if profile == "fast" or batch in ref_batches:
-                    jobs.append(((task, f"ours_{profile}", batch, n), lambda t=task, p=profile, b=batch, n=n: _ours_program(t, p, b, n)))
+                    jobs.append(
+                        (
+                            (task, f"ours_{profile}", batch, n),
+                            lambda t=task, p=profile, b=batch, n=n: _ours_program(t, p, b, n),
+                        )
+                    )
             if "brax" in baselines and batch in brax_batches:
-                jobs.append(((task, "brax_mjx", batch, steps), lambda t=task, b=batch: _brax_program(t, b, steps)))
+                jobs.append(
+                    (
+                        (task, "brax_mjx", batch, steps),
+                        lambda t=task, b=batch: _brax_program(t, b, steps),
+                    )
+                )
+            for name in getattr(cfg, "variants", ()):
+                if name not in VARIANTS:
+                    raise ValueError(
+                        f"unknown variant {name!r}; expected one of {sorted(VARIANTS)}"
+                    )
+                if task in getattr(cfg, "variant_tasks", ()) and batch in getattr(
+                    cfg, "variant_batch_sizes", ()
+                ):
+                    jobs.append(
+                        (
+                            (task, f"ours_variant_{name}", batch, steps),
+                            lambda t=task, v=name, b=batch: _ours_program(
+                                t, f"variant_{v}", b, steps
+                            ),
+                        )
+                    )
+
+    # Most wanted first (lowered, compiled and timed first; a run cut short still has
+    # them): fast and brax at 8192 envs, then the other sizes, the reference profile last.
+    def rank(ident):
+        task, impl, batch, _ = ident
+        return (
+            impl == "ours_reference",
+            batch != 8192,
+            impl.startswith("ours_variant"),
+            tasks.index(task),
+        )
+
+    jobs.sort(key=lambda j: rank(j[0]))
 
     # Trace + lower sequentially (Python), compile concurrently (XLA releases the GIL).
-    lowered = {}
-    t0 = time.perf_counter()
-    for ident, make in jobs:
-        try:
-            init, run = make()
-            carry_shape = jax.eval_shape(init, key)
-            lowered[ident] = (jax.jit(run).lower(carry_shape, key), jax.jit(init).lower(key))
-        except Exception as e:  # brax missing or broken on this JAX: record why
-            skipped[str(ident)] = f"{type(e).__name__}: {e}"[:500]
-    lower_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
     threads = getattr(cfg, "compile_threads", 12)
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=threads)
 
-    def compile_one(item):
-        ident, (low_run, low_init) = item
+    def compile_one(ident, low_run, low_init):
         start = time.perf_counter()
         exe = low_run.compile()
         return ident, exe, low_init.compile(), time.perf_counter() - start
 
-    # Most wanted first (a run cut short still reports them): fast and brax at 8192 envs.
-    order = sorted(lowered.items(), key=lambda kv: (kv[0][1] == "ours_reference", kv[0][2] != 8192, tasks.index(kv[0][0])))
+    futures, qpos_fns = {}, {}
+    for ident, make in jobs:
+        if over_budget():
+            not_finished.append(str(ident))
+            continue
+        try:
+            init, run, qpos_of = make()
+            carry_shape = jax.eval_shape(init, key)
+            low = jax.jit(run).lower(carry_shape, key), jax.jit(init).lower(key)
+        except Exception as e:  # brax missing or broken on this JAX: record why
+            skipped[str(ident)] = f"{type(e).__name__}: {e}"[:500]
+            continue
+        qpos_fns[ident] = qpos_of
+        futures[pool.submit(compile_one, ident, *low)] = ident
+    lower_s = time.perf_counter() - t_start
+
     rows: dict = {}
-    with concurrent.futures.ThreadPoolExecutor(max_workers=threads) as pool:
-        futures = [pool.submit(compile_one, item) for item in order]
-        # time each program as soon as it is compiled (compiles use the CPU, timing the GPU)
-        for future in concurrent.futures.as_completed(futures):
-            (task, impl, batch, n), exe, init_exe, compile_s = future.result()
-            carry = jax.block_until_ready(exe(init_exe(key), key))  # warm-up
-            times = []
-            for i in range(repeats):
-                start = time.perf_counter()
-                carry = jax.block_until_ready(exe(carry, jax.random.fold_in(key, i + 1)))
-                times.append(time.perf_counter() - start)
-            med = statistics.median(times)
-            finite = bool(np.all(np.isfinite(np.asarray(carry[1]))))
-            rows.setdefault(task, {}).setdefault(impl, {})[str(batch)] = {
-                "env_steps_per_s": batch * n / med,
-                "seconds_per_call_median": med,
-                "seconds_per_call": times,
-                "steps_per_call": n,
-                "compile_s_concurrent": compile_s,
-                "reward_sums_finite": finite,
-                "finished_at_s": time.perf_counter() - t0,
+    exes: dict = {}
+
+    def record(ident, times, reward_ok, qpos_ok, **extra):
+        task, impl, batch, n = ident
+        med = statistics.median(times)
+        row = rows.setdefault(task, {}).setdefault(impl, {}).setdefault(str(batch), {})
+        row.update(
+            env_steps_per_s=batch * n / med,
+            seconds_per_call_median=med,
+            seconds_per_call=times,
+            steps_per_call=n,
+            warmup_calls=warmup,
+            reward_sums_finite_fraction=reward_ok,
+            qpos_finite_fraction=qpos_ok,
+            finished_at_s=time.perf_counter() - t_start,
+            **extra,
+        )
+        print(
+            f"{task:28s} {impl:15s} B={batch:6d} {batch * n / med:12.0f} env-steps/s  "
+            f"(median of {repeats}, finite qpos {qpos_ok:.3f}, "
+            f"compiles running {extra.get('compiles_running_while_timed', 0)})",
+            flush=True,
+        )
+        dump({"throughput": rows, "skipped": skipped, "failed": failed, "partial": True})
+        return row
+
+    pending = set(futures)
+    # time each program as soon as it is compiled (compiles use the CPU, timing the GPU)
+    while pending and not over_budget():
+        timeout = None if budget is None else max(0.0, budget - (time.perf_counter() - t_start))
+        done, pending = concurrent.futures.wait(
+            pending, timeout=timeout, return_when=concurrent.futures.FIRST_COMPLETED
+        )
+        if not done:  # out of budget: report the rest as unfinished
+            break
+        for future in done:
+            ident = futures[future]
+            if over_budget():
+                not_finished.append(str(ident))
+                continue
+            try:
+                _, exe, init_exe, compile_s = future.result()
+                running = sum(not f.done() for f in pending)
+                timed = _time_program(exe, init_exe, qpos_fns[ident], key, warmup, repeats)
+            except Exception as e:  # a failed compile or run is recorded, the rest go on
+                failed[str(ident)] = f"{type(e).__name__}: {e}"[:500]
+                continue
+            exes[ident] = exe, init_exe
+            record(
+                ident, *timed, compile_s_concurrent=compile_s, compiles_running_while_timed=running
+            )
+
+    # Programs timed while other compiles ran (host threads busy: MJX's solver loops sync
+    # with the host) are timed again on a quiet host if the budget allows; the first
+    # numbers stay in the row as *_while_compiling.
+    if not pending:
+        for ident in sorted(exes, key=rank):
+            task, impl, batch, _ = ident
+            row = rows[task][impl][str(batch)]
+            if not row.get("compiles_running_while_timed"):
+                continue
+            estimate = 2.0 * row["seconds_per_call_median"] * (warmup + repeats) + 1.0
+            if budget is not None and time.perf_counter() - t_start + estimate > budget:
+                continue
+            first = {
+                "env_steps_per_s_while_compiling": row["env_steps_per_s"],
+                "seconds_per_call_while_compiling": row["seconds_per_call"],
+                "compiles_running_while_first_timed": row["compiles_running_while_timed"],
             }
-            print(f"{task:28s} {impl:15s} B={batch:6d} {batch * n / med:12.0f} env-steps/s", flush=True)
-            dump({"throughput": rows, "skipped": skipped, "partial": True})
-    compile_wall_s = time.perf_counter() - t0
+            try:
+                timed = _time_program(*exes[ident], qpos_fns[ident], key, warmup, repeats)
+            except Exception as e:
+                failed[str(ident) + " retime"] = f"{type(e).__name__}: {e}"[:500]
+                continue
+            record(ident, *timed, compiles_running_while_timed=0, **first)
+    not_finished += [str(futures[f]) for f in pending]
+    for f in pending:
+        f.cancel()
+    pool.shutdown(wait=False, cancel_futures=True)
     return {
         "throughput": rows,
         "skipped": skipped,
+        "failed": failed,
+        "not_finished": not_finished,
+        "wall_budget_s": budget,
         "lower_s_total": lower_s,
-        "compile_wall_s_total": compile_wall_s,
+        "wall_s_total": time.perf_counter() - t_start,
     }
 
 
@@ -235,7 +401,9 @@ def _linear_weights(nu: int, state_size: int, seed: int = 0) -> np.ndarray:
     return np.random.default_rng(seed).normal(0.0, 1.0 / np.sqrt(state_size), (nu, state_size))
 
 
-def _reference_returns(task: str, policy: str, num_episodes: int) -> tuple[list[float], list[int], list]:
+def _reference_returns(
+    task: str, policy: str, num_episodes: int
+) -> tuple[list[float], list[int], list]:
     from gymnasium_robotics import mamujoco_v1
 
     ref = mamujoco_v1.parallel_env(*REFERENCE_NAMES[task])
@@ -249,7 +417,11 @@ def _reference_returns(task: str, policy: str, num_episodes: int) -> tuple[list[
         starts.append((u.data.qpos.copy(), u.data.qvel.copy()))
         total, t = 0.0, 0
         while True:
-            ctrl = _gait(t, nu, u.dt, amp_gait) if policy == "gait" else amp_linear * np.tanh(w @ ref.state())
+            ctrl = (
+                _gait(t, nu, u.dt, amp_gait)
+                if policy == "gait"
+                else amp_linear * np.tanh(w @ ref.state())
+            )
             acts = ref.map_global_action_to_local_actions(ctrl)
             _, rew, term, trunc, _ = ref.step(acts)
             total += rew["agent_0"]
@@ -274,17 +446,20 @@ def _our_returns(env, policy: str, starts) -> tuple[np.ndarray, np.ndarray]:
     def episode(qpos, qvel):
         state, ts = env.reset_to(qpos, qvel)
 
-        def body(carry, t):
-            state, ts, alive, total, length = carry
+        def body(carry):
+            t, state, ts, alive, total, length = carry
             ctrl = gait[t] if policy == "gait" else amp_linear * jnp.tanh(w @ ts.global_state)
             state, ts = env.step(jax.random.key(0), state, to_agents(ctrl))
             total = total + jnp.where(alive, ts.reward[0], 0.0)
             length = length + alive
             alive = alive & ~ts.done
-            return (state, ts, alive, total, length), None
+            return t + 1, state, ts, alive, total, length
 
-        init = (state, ts, jnp.asarray(True), jnp.zeros((), jnp.float32), jnp.zeros((), jnp.int32))
-        (_, _, _, total, length), _ = jax.lax.scan(body, init, jnp.arange(env.episode_length))
+        # A while loop, not a scan: under vmap it stops when the last episode has ended
+        # (the walker's open-loop episodes last ~50-70 of the 1000 steps).
+        zero = jnp.zeros((), jnp.int32)
+        init = (zero, state, ts, jnp.asarray(True), jnp.zeros((), jnp.float32), zero)
+        *_, total, length = jax.lax.while_loop(lambda c: c[3], body, init)
         return total, length
 
     qpos = jnp.asarray(np.stack([s[0] for s in starts]), jnp.float32)
@@ -293,13 +468,20 @@ def _our_returns(env, policy: str, starts) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(total), np.asarray(length)
 
 
-def _compile_seconds(task: str, profile: str) -> float:
+def _compile_seconds(task: str, profile: str) -> dict:
+    """Wall and process-CPU seconds of ``jax.jit(env.step).lower(...).compile()`` (trace,
+    lower and compile; the CPU time does not grow with other processes' load, and on an idle
+    machine the two agree)."""
     env = envs.make(task, profile=profile)
     state, _ = jax.eval_shape(env.reset, jax.random.key(0))
     actions = jnp.zeros((env.num_agents, env.act_dim))
-    start = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     jax.jit(env.step).lower(jax.random.key(0), state, actions).compile()
-    return time.perf_counter() - start
+    return {
+        "wall_s": time.perf_counter() - wall,
+        "process_cpu_s": time.process_time() - cpu,
+        "load_average_1min": os.getloadavg()[0],
+    }
 
 
 def run_fidelity(cfg) -> dict:
@@ -313,8 +495,14 @@ def run_fidelity(cfg) -> dict:
             out[task]["compile_step_s"][profile] = _compile_seconds(task, profile)
         for policy in ("gait", "linear"):
             ref_ret, ref_len, starts = _reference_returns(task, policy, num)
-            row = {"reference_mujoco_c": {"mean_return": float(np.mean(ref_ret)), "std_return": float(np.std(ref_ret)),
-                                          "mean_length": float(np.mean(ref_len)), "returns": [float(r) for r in ref_ret]}}
+            row = {
+                "reference_mujoco_c": {
+                    "mean_return": float(np.mean(ref_ret)),
+                    "std_return": float(np.std(ref_ret)),
+                    "mean_length": float(np.mean(ref_len)),
+                    "returns": [float(r) for r in ref_ret],
+                }
+            }
             for profile in profiles:
                 env = envs.make(task, profile=profile)
                 start = time.perf_counter()
@@ -329,8 +517,11 @@ def run_fidelity(cfg) -> dict:
                     "returns": [float(r) for r in ret],
                     "seconds_incl_compile": time.perf_counter() - start,
                 }
-                print(f"{task:28s} {policy:6s} {profile:9s} ours {np.mean(ret):9.2f}  C {ref_mean:9.2f}  "
-                      f"rel {row[f'ours_{profile}']['relative_difference']:+.3f}", flush=True)
+                print(
+                    f"{task:28s} {policy:6s} {profile:9s} ours {np.mean(ret):9.2f}  C {ref_mean:9.2f}  "
+                    f"rel {row[f'ours_{profile}']['relative_difference']:+.3f}",
+                    flush=True,
+                )
             out[task][policy] = row
     return {"fidelity": out}
 
@@ -375,9 +566,14 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(text)
 
-    write(run(cfg, dump=write if cfg.out else lambda partial: None))
+    result = run(cfg, dump=write if cfg.out else lambda partial: None)
+    write(result)
     if cfg.out:
-        print(f"wrote {cfg.out}")
+        print(f"wrote {cfg.out}", flush=True)
+    if result.get("not_finished"):
+        # compiles still running in worker threads cannot be interrupted: leave now
+        sys.stdout.flush()
+        os._exit(0)
     return 0
 
 
