@@ -10,7 +10,7 @@ Ant 2x4 / HalfCheetah 2x3 / Walker2d 2x3):
    MPE 1 env, MaMuJoCo the paper's 20 envs; 5 steps of every env per update), all seeds in
    one vmapped program through :func:`mafis_jax.train.run_training` with
    :func:`mafis_jax.train.online_program` (envs, replay and updates in one ``lax.scan``),
-   evaluated every ``--eval-every`` updates on 10 episodes per seed;
+   evaluated every ``--eval-every`` updates on ``--curve-episodes`` episodes per seed;
 3. the final checkpoint on ``--final-episodes`` episodes per seed, as rows in table1.py's
    format with ``mode = "online"`` (two rows: the paper's 10 episodes per seed and ours),
    plus the offline MAFIS result at the same number of updates and the throughput (env
@@ -68,7 +68,9 @@ class OnlineArgs:
     """Online MAFIS vs offline MAFIS at equal updates: train, evaluate, write JSON/Markdown/PNG."""
 
     tasks: tuple[str, ...] = TASKS
-    """Env ids (MaMuJoCo rows need experiments/data/<task>.h5, else they are skipped)."""
+    """Env ids (MaMuJoCo rows need <data-dir>/<task>.h5, else they are skipped)."""
+    data_dir: Path = table1.DATA_DIR
+    """Where the demonstrations <task>.h5 are read from (the shipped experiments/data)."""
     updates: int = 1000
     """Gradient updates per seed (the paper: 3e6 offline); env steps = updates x envs x 5."""
     seeds: int = 5
@@ -77,8 +79,13 @@ class OnlineArgs:
     """Algorithm hyper-parameters: the preset's paper networks, or its smaller CPU ones."""
     num_envs: int | None = None
     """Override the preset's number of online environments per seed."""
+    warmup_steps: int | None = None
+    """Override the preset's random-action warm-up (steps of every env; MaMuJoCo: 1000 =
+    the first 200 updates, which a short CPU budget cannot spare)."""
     eval_every: int = 250
-    """Learning-curve evaluation every this many updates (10 episodes per seed)."""
+    """Learning-curve evaluation every this many updates (``curve_episodes`` per seed)."""
+    curve_episodes: int = table1.PAPER_EPISODES
+    """Episodes per seed of each learning-curve evaluation (not of the final one)."""
     updates_per_chunk: int = 250
     """Updates per compiled chunk (a checkpoint follows each)."""
     final_episodes: int = 100
@@ -110,8 +117,9 @@ def _rel(path: Path) -> str:
 def _table1_args(args: OnlineArgs, **over) -> table1.Table1Args:
     """The table1.py arguments of the same budget (its helpers read them)."""
     kw = dict(
-        tasks=args.tasks, methods=("mafis",), updates=args.updates, seeds=args.seeds,
-        profile=args.profile, eval_every=args.eval_every, updates_per_chunk=args.updates_per_chunk,
+        tasks=args.tasks, data_dir=args.data_dir, methods=("mafis",), updates=args.updates, seeds=args.seeds,
+        profile=args.profile, eval_every=args.eval_every, curve_episodes=args.curve_episodes,
+        updates_per_chunk=args.updates_per_chunk,
         final_episodes=args.final_episodes, random_episodes=args.random_episodes,
         runs_dir=args.offline_runs_dir, results_dir=args.results_dir, checkpoints_dir=args.checkpoints_dir,
         quiet=args.quiet,
@@ -123,18 +131,15 @@ def _table1_args(args: OnlineArgs, **over) -> table1.Table1Args:
 def online_settings(preset, args: OnlineArgs):
     import dataclasses
 
-    online = preset.online
-    if args.num_envs is not None:
-        online = dataclasses.replace(online, num_envs=args.num_envs)
-    return online
+    over = {k: v for k, v in (("num_envs", args.num_envs), ("warmup_steps", args.warmup_steps)) if v is not None}
+    return dataclasses.replace(preset.online, **over)
 
 
 def run_online(env, preset, demos, source, args: OnlineArgs):
     """Train (or resume) all seeds online; evaluate the final checkpoint like table1.py."""
     import mafis_jax
     from mafis_jax.algos.mafis import make_explore_step
-    from mafis_jax.evaluate import make_seed_evaluator
-    from mafis_jax.train import online_program, run_training, seed_keys, split_root
+    from mafis_jax.train import online_program, run_training
     from mafis_jax.types import EnvSpec
 
     spec = EnvSpec.from_env(env)
@@ -142,7 +147,7 @@ def run_online(env, preset, demos, source, args: OnlineArgs):
     online = online_settings(preset, args)
     run_cfg = RunConfig(
         num_updates=args.updates, num_seeds=args.seeds, updates_per_chunk=args.updates_per_chunk,
-        eval_every=args.eval_every, eval_episodes=table1.PAPER_EPISODES,
+        eval_every=args.eval_every, eval_episodes=args.curve_episodes,
         final_eval_episodes=args.final_episodes, max_checkpoints=2,
     )
     run_dir = args.runs_dir / table1.task_name(env.id) / "mafis_online"
@@ -160,11 +165,8 @@ def run_online(env, preset, demos, source, args: OnlineArgs):
     seconds = time.time() - t0
     if not result.finished:
         return None
-    keys = jax.vmap(split_root)(seed_keys(run_cfg))
-    eval_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(keys.eval, result.num_updates)
-    evaluator = make_seed_evaluator(env, algo.policy_step, algo.init_carry, args.final_episodes)
     learner = result.state.learner
-    stats = jax.device_get(evaluator(algo.policy_params(learner), eval_keys))
+    stats = result.final_stats  # the final checkpoint, final_episodes per seed (its eval.json)
     return dict(algo=algo, run_cfg=run_cfg, run_dir=run_dir, config=ckpt.read_config(run_dir),
                 state=learner, step=result.num_updates, stats=stats, seconds=seconds, online=online,
                 already_done=already_done)
@@ -191,8 +193,22 @@ def throughput(run_dir: Path, num_seeds: int) -> dict:
 
 def offline_at(task: str, updates: int, args: OnlineArgs, env, preset, demos, source, expert, rand, device):
     """Offline MAFIS of exactly ``updates`` updates, same data/networks/seeds, evaluated like
-    the online run (table1's run_method; resumed, so a finished run is only re-evaluated):
-    (curve steps, curve [K, S], rows, run_dir)."""
+    the online run: (curve steps, curve [K, S], rows, run_dir).
+
+    When experiments/table1.py already has this row (same budget, seeds, networks, data, final
+    episodes) and its run directory stands at ``updates``, its rows and curve are used as they
+    are (the same program and evaluation keys would give the same numbers); otherwise it is
+    trained here with table1's run_method under ``--runs-dir``/offline (resumed, so a
+    finished run is only re-evaluated)."""
+    t1 = _table1_args(args)
+    json_path = t1.results_dir / "table1_offline.json"
+    known = json.loads(json_path.read_text()) if json_path.is_file() else []
+    run_dir = t1.runs_dir / table1.task_name(task) / "mafis_offline"
+    if table1._row_done(known, task, "mafis", t1, source) and ckpt.latest_step(run_dir) == updates:
+        rows = [r for r in known if r["task"] == task and r["method"] == "mafis"]
+        print(f"[online] {task}: offline MAFIS at {updates} updates from {json_path.name} ({_rel(run_dir)})")
+        steps, values = table1.learning_curve(run_dir)
+        return steps, values, rows, run_dir
     t1 = _table1_args(args, runs_dir=args.runs_dir / "offline")
     out = table1.run_method("mafis", env, preset, demos, source, t1)
     rows = table1.make_rows(task, "mafis", out, expert, rand, source, t1, device)
@@ -215,7 +231,8 @@ def export_seed0(out, task: str, args: OnlineArgs, expert, rand) -> Path:
     return dest
 
 
-def plot_task(task, online_dir, offline_steps, offline_values, transitions_per_update, expert, rand, path):
+def plot_task(task, online_dir, offline_steps, offline_values, transitions_per_update, expert, rand, path,
+              curve_episodes=table1.PAPER_EPISODES):
     """Return against env steps (per seed): online, and offline at equal updates."""
     import matplotlib
 
@@ -239,7 +256,7 @@ def plot_task(task, online_dir, offline_steps, offline_values, transitions_per_u
     top = ax.secondary_xaxis("top", functions=(lambda s: s / transitions_per_update,
                                                lambda u: u * transitions_per_update))
     top.set_xlabel("gradient updates")
-    ax.set_ylabel("return" + (" (all 25 steps)" if task.startswith("mpe/") else "") + ", 10 episodes per seed")
+    ax.set_ylabel("return" + (" (all 25 steps)" if task.startswith("mpe/") else "") + f", {curve_episodes} episodes per seed")
     ax.set_title(f"{task}: online vs offline MAFIS", fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -294,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict] = json.loads(json_path.read_text()) if json_path.is_file() else []
     skipped: dict[str, str] = {}
     for task in args.tasks:
-        reason = table1.missing_data(task)
+        reason = table1.missing_data(task, args.data_dir)
         if reason:
             print(f"[online] {task}: skipped: {reason} (needs expert demonstrations; MaMuJoCo online also wants a GPU)")
             skipped[task] = reason
@@ -303,14 +320,14 @@ def main(argv: list[str] | None = None) -> int:
         preset = load_preset(task)
         env = make(task, **preset.env_options)
         demos, source = table1.task_data(env, _table1_args(args), preset.num_demo_episodes)
-        if not args.redo and len(have) == 2 and all(
+        if not args.redo and len(have) == len({table1.PAPER_EPISODES, args.final_episodes}) and all(
             r["updates"] == args.updates and r["seeds"] == args.seeds and r["profile"] == args.profile
             and r["data"].get("sha1") == source.get("sha1") for r in have
         ):
             print(f"[online] {task}: done (in {json_path.name}); --redo recomputes it")
             continue
         expert = {"return": float(demos.returns().mean()), "return24": float(demos.returns(24).mean())}
-        r, r24 = table1.random_returns(env, args.random_episodes)
+        r, r24 = table1.random_returns(env, args.random_episodes, args.offline_runs_dir)
         rand = {"return": r, "return24": r24}
         print(f"[online] {task}: {demos.num_episodes} {source['kind']} demonstration episodes, "
               f"expert {expert['return']:.2f}, random {rand['return']:.2f}")
@@ -348,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = [x for x in rows if x["task"] != task] + new
         dest = export_seed0(out, task, args, expert, rand)
         plot_task(task, out["run_dir"], off_steps, off_values, o.transitions_per_update, expert, rand,
-                  args.results_dir / f"table1_online_{table1.task_name(task)}.png")
+                  args.results_dir / f"table1_online_{table1.task_name(task)}.png", args.curve_episodes)
         rows.sort(key=lambda x: (TASKS.index(x["task"]), x["episodes"]))
         args.results_dir.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(rows, indent=1) + "\n")
@@ -359,7 +376,7 @@ def main(argv: list[str] | None = None) -> int:
               f"env steps/s, {tp['updates_per_second_all_seeds']} updates/s ({args.seeds} seeds, {out['seconds']:.0f} s)"
               f" -> {_rel(dest)}")
     done = {x["task"] for x in rows}
-    skipped.update({t: table1.missing_data(t) or "not run yet" for t in TASKS if t not in done and t not in skipped})
+    skipped.update({t: table1.missing_data(t, args.data_dir) or "not run yet" for t in TASKS if t not in done and t not in skipped})
     args.results_dir.mkdir(parents=True, exist_ok=True)
     json_path.write_text(json.dumps(rows, indent=1) + "\n")
     (args.results_dir / "table1_online.md").write_text(markdown(rows, skipped))

@@ -12,8 +12,8 @@ Ant 2x4 / HalfCheetah 2x3 / Walker2d 2x3) and method (mafis, bc):
 3. training with the preset's hyper-parameters (``--profile paper``: the paper's networks;
    ``quick``: the preset's smaller CPU networks), all seeds in one vmapped program,
    through :func:`mafis_jax.train.run_training` (resumes from the run directory's latest
-   checkpoint), evaluated every ``--eval-every`` updates on 10 episodes per seed (the
-   learning curve);
+   checkpoint), evaluated every ``--eval-every`` updates on ``--curve-episodes`` episodes
+   per seed (the learning curve; 10, or fewer where 1000-step episodes are dear on CPU);
 4. the final checkpoint evaluated on ``--final-episodes`` episodes per seed: the paper's
    protocol is the first 10 of them per seed, ours all 100 (two rows, key ``episodes``).
 
@@ -63,6 +63,7 @@ TASKS = (
 METHODS = ("mafis", "bc")
 PAPER_EPISODES = 10  # Table 1's protocol: 10 evaluation episodes per seed
 SCRIPTED_KEY = 10_000
+DATA_DIR = REPO / "experiments" / "data"
 
 # The paper's Table 1 (BENCHMARKS.md): expert, BC, MAFIS offline (MPE: 24-step returns).
 PAPER = {
@@ -80,7 +81,9 @@ class Table1Args:
     """Offline Table 1 (MAFIS vs BC): train, evaluate, write JSON/CSV/Markdown/PNG."""
 
     tasks: tuple[str, ...] = TASKS
-    """Env ids (MaMuJoCo rows need experiments/data/<task>.h5, else they are skipped)."""
+    """Env ids (MaMuJoCo rows need <data-dir>/<task>.h5, else they are skipped)."""
+    data_dir: Path = DATA_DIR
+    """Where the demonstrations <task>.h5 are read from (the shipped experiments/data)."""
     methods: tuple[str, ...] = METHODS
     """Imitation methods (mafis, bc)."""
     updates: int = 2000
@@ -90,7 +93,9 @@ class Table1Args:
     profile: Literal["quick", "paper"] = "quick"
     """Algorithm hyper-parameters: the preset's paper networks, or its smaller CPU ones."""
     eval_every: int = 250
-    """Learning-curve evaluation every this many updates (10 episodes per seed)."""
+    """Learning-curve evaluation every this many updates (``curve_episodes`` per seed)."""
+    curve_episodes: int = PAPER_EPISODES
+    """Episodes per seed of each learning-curve evaluation (not of the final one)."""
     updates_per_chunk: int = 250
     """Updates per compiled chunk (a checkpoint follows each)."""
     final_episodes: int = 100
@@ -115,6 +120,8 @@ class Table1Args:
         for m in self.methods:
             if m not in METHODS:
                 raise ValueError(f"unknown method {m!r}; known: {', '.join(METHODS)}")
+        if self.curve_episodes < 1:
+            raise ValueError(f"--curve-episodes must be >= 1, got {self.curve_episodes}")
         if self.final_episodes < PAPER_EPISODES:
             raise ValueError(f"--final-episodes must be >= {PAPER_EPISODES} (the paper's protocol)")
 
@@ -134,13 +141,13 @@ def task_data(env, args: Table1Args, num_episodes: int):
     from mafis_jax.data import load_demonstrations_with_meta, make_meta, save_demonstrations
 
     name = task_name(env.id)
-    shipped = REPO / "experiments" / "data" / f"{name}.h5"
+    shipped = Path(args.data_dir) / f"{name}.h5"
     if shipped.is_file():
         demos, meta = load_demonstrations_with_meta(shipped, env)
         kind = meta.get("source") or meta.get("expert") or "expert"
-        return demos, {"path": str(shipped.relative_to(REPO)), "kind": str(kind), "sha1": _sha1(shipped)}
+        return demos, {"path": _rel(shipped), "kind": str(kind), "sha1": _sha1(shipped)}
     if not env.id.startswith("mpe/"):
-        raise ValueError(f"{env.id}: no experiments/data/{name}.h5 and no scripted expert")
+        raise ValueError(f"{env.id}: no {_rel(shipped)} and no scripted expert")
     cached = args.runs_dir / name / "scripted_demos.h5"
     if not cached.is_file():
         from mafis_jax.data.synthetic import scripted_demonstrations
@@ -158,6 +165,12 @@ def task_data(env, args: Table1Args, num_episodes: int):
     }
 
 
+def _rel(path: Path) -> str:
+    """``path`` relative to the repository when inside it (rows name the data file)."""
+    path = Path(path).resolve()
+    return str(path.relative_to(REPO)) if path.is_relative_to(REPO) else str(path)
+
+
 def _sha1(path: Path, arrays: bool = False) -> str:
     """Fingerprint of a data file (the arrays only when ``arrays``: HDF5 headers hold times)."""
     if not arrays:
@@ -172,13 +185,28 @@ def _sha1(path: Path, arrays: bool = False) -> str:
     return h.hexdigest()[:12]
 
 
-def random_returns(env, episodes: int) -> tuple[float, float]:
-    """R_random: mean (25-step, 24-step) return of uniformly random available actions."""
+def random_returns(env, episodes: int, cache_dir: Path | None = None) -> tuple[float, float]:
+    """R_random: mean (25-step, 24-step) return of uniformly random available actions.
+
+    With ``cache_dir``, the result is kept in ``cache_dir/random_returns.json`` per env id,
+    options and episode count (1000-step MaMuJoCo episodes are slow on CPU, and the online
+    script needs the same numbers).
+    """
     from mafis_jax.data.synthetic import random_policy_step
     from mafis_jax.rollout import rollout
 
+    cache = None if cache_dir is None else Path(cache_dir) / "random_returns.json"
+    options = {k: getattr(env, k) for k in ("obs_mode", "agent_obsk", "profile") if hasattr(env, k)}
+    tag = json.dumps([env.id, options, episodes, 123], sort_keys=True, default=str)
+    known = json.loads(cache.read_text()) if cache is not None and cache.is_file() else {}
+    if tag in known:
+        return tuple(known[tag])
     _, stats = rollout(env, random_policy_step(env), (), None, jax.random.key(123), episodes, record=False)
-    return float(np.mean(stats.returns)), float(np.mean(stats.returns_24))
+    value = float(np.mean(stats.returns)), float(np.mean(stats.returns_24))
+    if cache is not None:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        cache.write_text(json.dumps({**known, tag: value}, indent=1) + "\n")
+    return value
 
 
 # ---- training and evaluation ----------------------------------------------------------------
@@ -200,8 +228,7 @@ def make_method(method: str, preset, profile: str, spec):
 def run_method(method, env, preset, demos, source, args: Table1Args):
     """Train (or resume) all seeds of ``method``; returns what the rows and exports need."""
     import mafis_jax
-    from mafis_jax.evaluate import make_seed_evaluator
-    from mafis_jax.train import run_training, seed_keys, split_root
+    from mafis_jax.train import run_training
     from mafis_jax.types import EnvSpec
 
     spec = EnvSpec.from_env(env)
@@ -211,7 +238,7 @@ def run_method(method, env, preset, demos, source, args: Table1Args):
         num_seeds=args.seeds,
         updates_per_chunk=args.updates_per_chunk,
         eval_every=args.eval_every,
-        eval_episodes=PAPER_EPISODES,
+        eval_episodes=args.curve_episodes,
         final_eval_episodes=args.final_episodes,
         max_checkpoints=2,
     )
@@ -234,21 +261,30 @@ def run_method(method, env, preset, demos, source, args: Table1Args):
     t0 = time.time()
     result = run_training(run_cfg, algo, demos, run_dir, config=config, env=env, quiet=args.quiet)
     seconds = time.time() - t0
-    # The final checkpoint on final_episodes episodes per seed; the key is run_training's own
-    # final-evaluation key, so these numbers are its eval.json's.
-    keys = jax.vmap(split_root)(seed_keys(run_cfg))
-    eval_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(keys.eval, result.num_updates)
-    evaluator = make_seed_evaluator(env, algo.policy_step, algo.init_carry, args.final_episodes)
-    stats = jax.device_get(evaluator(algo.policy_params(result.state), eval_keys))
+    # The final checkpoint on final_episodes episodes per seed: run_training's own final
+    # evaluation (its eval.json), per episode, so the paper's first 10 can be sliced from it.
+    stats = result.final_stats
     return dict(algo=algo, run_cfg=run_cfg, run_dir=run_dir, config=ckpt.read_config(run_dir),
                 state=result.state, step=result.num_updates, stats=stats, seconds=seconds)
+
+
+def algo_summary(algo_config: dict, continuous: bool) -> str:
+    """One line naming a run's network and sampler sizes (the table's notes)."""
+    net = algo_config.get("network", {})
+    if not continuous:
+        return f"GRU {net.get('gru_hidden')}, mixer {tuple(net.get('mixer_hidden', ()))}, batch {algo_config.get('batch_size')} episodes"
+    s = f"MLP {tuple(net.get('critic_hidden', ()))}, batch {algo_config.get('batch_size')} transitions"
+    if "sgld" in algo_config:
+        g = algo_config["sgld"]
+        s += f", mixer {tuple(net.get('mixer_hidden', ()))}, SGLD K={g['num_steps']} N={g['num_samples']}"
+    return s
 
 
 def make_rows(task, method, out, expert, rand, source, args: Table1Args, device: str) -> list[dict]:
     """The two rows (paper protocol: 10 episodes per seed; ours: all) of one run."""
     mpe = task.startswith("mpe/")
     rows = []
-    for episodes in (PAPER_EPISODES, args.final_episodes):
+    for episodes in sorted({PAPER_EPISODES, args.final_episodes}):
         r = np.asarray(out["stats"].returns, np.float64)[:, :episodes].mean(axis=1)  # [S]
         r24 = np.asarray(out["stats"].returns_24, np.float64)[:, :episodes].mean(axis=1)
         norm = (r - rand["return"]) / (expert["return"] - rand["return"])
@@ -267,6 +303,7 @@ def make_rows(task, method, out, expert, rand, source, args: Table1Args, device:
             "updates": int(out["step"]),
             "per_seed_return": r.tolist(),
             "profile": args.profile,
+            "networks": algo_summary(out.get("config", {}).get("algo_config", {}), not mpe),
             "data": source,
             "device": device,
             "train_seconds": round(out["seconds"], 1),
@@ -325,7 +362,8 @@ def learning_curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(steps), values
 
 
-def plot_task(task: str, run_dirs: dict[str, Path], expert, rand, path: Path) -> None:
+def plot_task(task: str, run_dirs: dict[str, Path], expert, rand, path: Path,
+              curve_episodes: int = PAPER_EPISODES) -> None:
     """Return against updates, mean over seeds with std shaded, per method."""
     import matplotlib
 
@@ -344,7 +382,7 @@ def plot_task(task: str, run_dirs: dict[str, Path], expert, rand, path: Path) ->
     ax.axhline(rand["return"], color="gray", ls=":", lw=1, label="uniform random")
     ax.set_xlabel("gradient updates")
     steps_note = " (all 25 steps)" if task.startswith("mpe/") else ""
-    ax.set_ylabel(f"return{steps_note}, 10 episodes per seed")
+    ax.set_ylabel(f"return{steps_note}, {curve_episodes} episodes per seed")
     ax.set_title(f"{task}: offline imitation")
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -425,10 +463,16 @@ def markdown(rows: list[dict], skipped: dict[str, str]) -> str:
     ]
     budgets = sorted({(r["updates"], r["seeds"], r["profile"], r["device"]) for r in rows})
     for updates, seeds, profile, device in budgets:
+        tasks = ", ".join(sorted({r["task"].split("/")[1] for r in rows if (r["updates"], r["seeds"], r["profile"], r["device"]) == (updates, seeds, profile, device)}))
         lines.append(
             f"Budget: {updates} updates per seed (paper: 3e6), {seeds} seeds vmapped, "
-            f"`{profile}` preset networks, on {device}."
+            f"`{profile}` preset networks, on {device} ({tasks})."
         )
+    nets = sorted({(r["task"].split("/")[0], r["method"], r["networks"]) for r in rows if r.get("networks")})
+    if nets:
+        lines += ["", "Networks (the `quick` preset's are smaller than the paper's: continuous MAFIS there is "
+                  "MLP (256, 256), batch 1000, mixer (256, 256, 256), SGLD K=25 N=20):"]
+        lines += [f"- {fam} {method.upper()}: {s}" for fam, method, s in nets]
     lines += [
         "",
         "| task | data | episodes/seed | expert (24) | random | BC return (24) | BC norm | MAFIS return (24) | MAFIS norm | MAFIS > BC | gap to expert (24): ours / paper | paper expert / BC / MAFIS |",
@@ -472,23 +516,23 @@ def markdown(rows: list[dict], skipped: dict[str, str]) -> str:
 # ---- main -------------------------------------------------------------------------------------
 
 
-def missing_data(task: str) -> str | None:
-    """Why a task cannot run (no shipped demonstrations and no scripted expert), or None."""
-    name = task_name(task)
-    if task.startswith("mpe/") or (REPO / "experiments" / "data" / f"{name}.h5").is_file():
+def missing_data(task: str, data_dir: Path = DATA_DIR) -> str | None:
+    """Why a task cannot run (no demonstrations in ``data_dir`` and no scripted expert), or None."""
+    path = Path(data_dir) / f"{task_name(task)}.h5"
+    if task.startswith("mpe/") or path.is_file():
         return None
-    return f"no experiments/data/{name}.h5 (the shipped expert demonstrations)"
+    return f"no {_rel(path)} (the expert demonstrations)"
 
 
-def skip_reasons(rows: list[dict]) -> dict[str, str]:
+def skip_reasons(rows: list[dict], data_dir: Path = DATA_DIR) -> dict[str, str]:
     """Tasks without rows and why (missing data, or not run yet)."""
     done = {r["task"] for r in rows}
-    return {t: missing_data(t) or "not run yet" for t in TASKS if t not in done}
+    return {t: missing_data(t, data_dir) or "not run yet" for t in TASKS if t not in done}
 
 
 def _row_done(rows, task, method, args: Table1Args, source) -> bool:
     have = [r for r in rows if r["task"] == task and r["method"] == method]
-    return len(have) == 2 and all(
+    return len(have) == len({PAPER_EPISODES, args.final_episodes}) and all(
         r["updates"] == args.updates and r["seeds"] == args.seeds and r["profile"] == args.profile
         and r["data"].get("sha1") == source.get("sha1") and r["episodes"] in (PAPER_EPISODES, args.final_episodes)
         for r in have
@@ -507,7 +551,7 @@ def main(argv: list[str] | None = None) -> int:
     json_path = args.results_dir / "table1_offline.json"
     rows: list[dict] = json.loads(json_path.read_text()) if json_path.is_file() else []
     for task in args.tasks:
-        reason = missing_data(task)
+        reason = missing_data(task, args.data_dir)
         if reason:
             print(f"[table1] {task}: skipped: {reason}")
             continue
@@ -515,7 +559,7 @@ def main(argv: list[str] | None = None) -> int:
         env = make(task, **preset.env_options)
         demos, source = task_data(env, args, preset.num_demo_episodes)
         expert = {"return": float(demos.returns().mean()), "return24": float(demos.returns(24).mean())}
-        rand_return, rand_return24 = random_returns(env, args.random_episodes)
+        rand_return, rand_return24 = random_returns(env, args.random_episodes, args.runs_dir)
         rand = {"return": rand_return, "return24": rand_return24}
         print(f"[table1] {task}: {demos.num_episodes} {source['kind']} demonstration episodes, "
               f"expert {expert['return']:.2f}, random {rand['return']:.2f}")
@@ -529,14 +573,15 @@ def main(argv: list[str] | None = None) -> int:
             new = make_rows(task, method, out, expert, rand, source, args, device)
             rows = [r for r in rows if not (r["task"] == task and r["method"] == method)] + new
             dest = export_seed0(out, task, method, args, expert, rand)
-            write_tables(rows, skip_reasons(rows), args.results_dir)
+            write_tables(rows, skip_reasons(rows, args.data_dir), args.results_dir)
             r = new[-1]
             print(f"[table1] {task} {method}: {r['return_mean']:.2f} +- {r['return_std']:.2f}, "
                   f"normalized {r['normalized_mean']:.2f} ({r['updates']} updates, "
                   f"{out['seconds']:.0f} s) -> {dest.relative_to(REPO) if dest.is_relative_to(REPO) else dest}")
         if any(len(learning_curve(d)[0]) for d in run_dirs.values()):  # keep a PNG made elsewhere
-            plot_task(task, run_dirs, expert, rand, args.results_dir / f"table1_{task_name(task)}.png")
-    write_tables(rows, skip_reasons(rows), args.results_dir)
+            plot_task(task, run_dirs, expert, rand, args.results_dir / f"table1_{task_name(task)}.png",
+                      args.curve_episodes)
+    write_tables(rows, skip_reasons(rows, args.data_dir), args.results_dir)
     print(f"[table1] wrote {json_path}")
     return 0
 

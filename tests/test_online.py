@@ -273,13 +273,60 @@ def test_online_script_skips_mamujoco_without_data(tmp_path, capsys):
 
     repo = Path(__file__).resolve().parents[1]
     task = "mamujoco/walker2d_2x3"
-    if (repo / "experiments" / "data" / "mamujoco_walker2d_2x3.h5").is_file():
-        pytest.skip("Walker2d demonstrations are shipped: nothing to skip")
     sys.path.insert(0, str(repo / "experiments"))
     import online
 
-    assert online.main(["--tasks", task, "--results-dir", str(tmp_path), "--runs-dir", str(tmp_path / "runs"),
-                        "--checkpoints-dir", str(tmp_path / "ck"), "--quiet"]) == 0
-    assert "skipped: no experiments/data/mamujoco_walker2d_2x3.h5" in capsys.readouterr().out
+    empty = tmp_path / "data"
+    empty.mkdir()
+    assert online.main(["--tasks", task, "--data-dir", str(empty), "--results-dir", str(tmp_path),
+                        "--runs-dir", str(tmp_path / "runs"), "--checkpoints-dir", str(tmp_path / "ck"),
+                        "--quiet"]) == 0
+    assert f"skipped: no {empty / 'mamujoco_walker2d_2x3.h5'}" in capsys.readouterr().out
     assert json.loads((tmp_path / "table1_online.json").read_text()) == []
     assert "walker2d_2x3 | skipped" in (tmp_path / "table1_online.md").read_text()
+
+
+def test_checkpoint_keeps_zero_size_leaves(tmp_path):
+    """An online run's env state holds zero-size MJX arrays (``act`` without activations),
+    which orbax refuses to save; the checkpoint stores a placeholder and restores the shape."""
+    from mafis_jax import checkpoint as ckpt
+
+    tree = {"act": jnp.zeros((5, 20, 0), jnp.float32), "qpos": jnp.arange(6.0).reshape(2, 3),
+            "key": jax.random.key(3)}
+    ckpt.save_checkpoint(tmp_path, 0, tree)
+    back = ckpt.restore_checkpoint(tmp_path, jax.eval_shape(lambda: tree))
+    assert back["act"].shape == (5, 20, 0) and back["act"].dtype == jnp.float32
+    np.testing.assert_array_equal(back["qpos"], tree["qpos"])
+    np.testing.assert_array_equal(jax.random.key_data(back["key"]), jax.random.key_data(tree["key"]))
+
+
+def test_online_script_reuses_the_offline_table_row(tmp_path):
+    """Offline MAFIS at equal updates comes from table1's row and run when they match (no
+    second training: preset=None would fail if it trained)."""
+    import sys
+    from pathlib import Path
+
+    from mafis_jax import checkpoint as ckpt
+
+    repo = Path(__file__).resolve().parents[1]
+    sys.path.insert(0, str(repo / "experiments"))
+    import online
+
+    task, source = "mamujoco/ant_2x4", {"kind": "expert", "sha1": "abc"}
+    args = online.OnlineArgs(tasks=(task,), updates=7, seeds=2, final_episodes=10, results_dir=tmp_path,
+                             offline_runs_dir=tmp_path / "t1", runs_dir=tmp_path / "on")
+    run_dir = tmp_path / "t1" / "mamujoco_ant_2x4" / "mafis_offline"
+    ckpt.save_checkpoint(run_dir, 7, {"w": jnp.ones(2)})
+    with open(run_dir / "metrics.jsonl", "w") as f:
+        for seed, r in enumerate((10.0, 30.0)):
+            f.write(json.dumps({"step": 5, "seed": seed, "eval/return": r}) + "\n")
+    row = {"task": task, "method": "mafis", "mode": "offline", "episodes": 10, "updates": 7, "seeds": 2,
+           "profile": "quick", "data": source, "return_mean": 20.0, "return_std": 10.0,
+           "per_seed_return": [10.0, 30.0]}
+    (tmp_path / "table1_offline.json").write_text(json.dumps([row]))
+    steps, values, rows, used = online.offline_at(task, 7, args, None, None, None, source, None, None, "cpu")
+    assert used == run_dir and rows == [row]
+    np.testing.assert_array_equal(steps, [5])
+    np.testing.assert_array_equal(values, [[10.0, 30.0]])
+    with pytest.raises(AttributeError):  # other data: trains its own (and fails here without a preset)
+        online.offline_at(task, 7, args, None, None, None, {**source, "sha1": "new"}, None, None, "cpu")

@@ -67,3 +67,42 @@ def test_rows_follow_the_protocols(table1, tmp_path):
 def test_unknown_task_is_named(table1):
     with pytest.raises(ValueError, match="unknown task 'mpe/nope'"):
         table1.Table1Args(tasks=("mpe/nope",))
+
+
+def test_paper_protocol_only_gives_one_row(table1):
+    """--final-episodes 10 (MaMuJoCo on CPU): one row per run, not two identical ones."""
+    args = table1.Table1Args(tasks=("mamujoco/ant_2x4",), final_episodes=10, updates=7, seeds=2)
+    out = _out(np.stack([np.full(10, 100.0), np.full(10, 300.0)]))
+    out["config"] = {"algo_config": {"batch_size": 256, "network": {"critic_hidden": [64, 64], "mixer_hidden": [64]},
+                                     "sgld": {"num_steps": 10, "num_samples": 8}}}
+    rows = table1.make_rows("mamujoco/ant_2x4", "mafis", out, {"return": 500.0}, {"return": 0.0},
+                            {"kind": "expert", "sha1": "x"}, args, "cpu")
+    assert len(rows) == 1 and rows[0]["episodes"] == 10
+    np.testing.assert_allclose([rows[0]["return_mean"], rows[0]["normalized_mean"]], [200.0, 0.4])
+    assert "return24_mean" not in rows[0] and "SGLD K=10 N=8" in rows[0]["networks"]
+    assert table1._row_done(rows, "mamujoco/ant_2x4", "mafis", args, {"sha1": "x"})
+    md = table1.markdown(rows, {})
+    assert "| mamujoco/ant_2x4 | expert | 10 | 500 | 0 | - | - | 200 +- 100 |" in md
+    assert "ratio 0.40 / 0.65" in md and "MLP (64, 64)" in md
+
+
+def test_data_dir_names_the_missing_file(table1, tmp_path):
+    reason = table1.missing_data("mamujoco/walker2d_2x3", tmp_path)
+    assert reason is not None and str(tmp_path / "mamujoco_walker2d_2x3.h5") in reason
+    assert table1.missing_data("mpe/simple_spread", tmp_path) is None  # MPE falls back to scripted experts
+    (tmp_path / "mamujoco_walker2d_2x3.h5").write_bytes(b"")
+    assert table1.missing_data("mamujoco/walker2d_2x3", tmp_path) is None
+    assert table1.skip_reasons([], tmp_path)["mamujoco/ant_2x4"].startswith("no ")
+
+
+def test_random_returns_are_cached(table1, tmp_path):
+    from envs import make
+
+    env = make("mpe/simple_spread")
+    first = table1.random_returns(env, 3, tmp_path)
+    cache = tmp_path / "random_returns.json"
+    known = json.loads(cache.read_text())
+    assert list(known.values()) == [list(first)]
+    cache.write_text(json.dumps({k: [-1.0, -2.0] for k in known}))  # the cache is what is read back
+    assert table1.random_returns(env, 3, tmp_path) == (-1.0, -2.0)
+    assert table1.random_returns(env, 3) == first  # no cache: measured again, same key
