@@ -327,7 +327,7 @@ class MaMuJoCoEnv(Environment):
         """
         del key
         check_actions(self, actions)
-        spec, m = self.spec, self.mjx_model
+        m = self.mjx_model
         actions = self.sanitize_actions(actions)
         data = state.data.replace(ctrl=self.ctrl(actions))
         x_before = self.forward_position(data)

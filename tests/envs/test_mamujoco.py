@@ -25,6 +25,7 @@ import mujoco
 import numpy as np
 import pytest
 from gymnasium_robotics import mamujoco_v1  # the reference (test extra)
+from jax._src import compilation_cache  # to bypass the persistent cache when timing a compile
 from mujoco import mjx
 
 import envs
@@ -351,28 +352,35 @@ def test_fast_profile_settings_keep_the_control_period():
 
 @pytest.fixture(scope="module")
 def fast_steps():
-    """Per task: the fast-profile env, its AOT-compiled step and the compile seconds."""
+    """Per task: the fast-profile env, its AOT-compiled step and the (wall, process CPU)
+    seconds of ``jax.jit(env.step).lower(...).compile()``."""
     out = {}
-    for env_id in TASKS:
-        env = envs.make(env_id)
-        state = jax.eval_shape(env.reset, jax.random.key(0))[0]
-        actions = jnp.zeros((env.num_agents, env.act_dim), jnp.float32)
-        start = time.perf_counter()
-        step = jax.jit(env.step).lower(jax.random.key(0), state, actions).compile()
-        out[env_id] = env, step, time.perf_counter() - start
+    # Bypass the persistent compilation cache (tests/conftest.py) so the compile is real.
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(compilation_cache, "is_cache_used", lambda backend: False)
+        for env_id in TASKS:
+            env = envs.make(env_id)
+            state = jax.eval_shape(env.reset, jax.random.key(0))[0]
+            actions = jnp.zeros((env.num_agents, env.act_dim), jnp.float32)
+            wall, cpu = time.perf_counter(), time.process_time()
+            step = jax.jit(env.step).lower(jax.random.key(0), state, actions).compile()
+            out[env_id] = env, step, (time.perf_counter() - wall, time.process_time() - cpu)
     return out
 
 
-# The issue's bound. Measured on the 2 shared CI cores (fast profile, load average ~6):
-# Ant ~20 s, Walker2d ~21 s, HalfCheetah ~? s (RK4 Ant: 43-158 s). XLA compiles one program
-# on one thread, so other load slows it little; the margin is ~2x.
+# The issue's bound, on the process's CPU time: on the shared 2-core machine the wall time
+# of the same compile grew 2-7x with other jobs' load (HalfCheetah 22-77 s wall at load
+# 8-14), while its CPU time stayed ~10-12 s per task (Ant, HalfCheetah, Walker2d; the
+# RK4 Ant profile took 43-158 s wall). On an idle core wall and CPU time agree.
 COMPILE_BOUND_S = 60.0
 
 
 @pytest.mark.parametrize("env_id", list(TASKS))
 def test_fast_step_compiles_within_60_s_on_cpu(env_id, fast_steps):
-    _, _, seconds = fast_steps[env_id]
-    assert seconds < COMPILE_BOUND_S, f"{env_id}: jit(step) compile took {seconds:.1f} s"
+    _, _, (wall, cpu) = fast_steps[env_id]
+    assert cpu < COMPILE_BOUND_S, (
+        f"{env_id}: jit(step) compile took {cpu:.1f} CPU s ({wall:.1f} s wall)"
+    )
 
 
 def test_fast_profile_runs_an_episode_chunk(fast_steps):
