@@ -3,17 +3,19 @@
 A task (:mod:`envs.mamujoco.tasks`) is a :class:`TaskSpec`: a Gymnasium v5 XML, the joints
 each agent drives, its observation categories, and its v5 reward / health constants. The
 dynamics are ``mujoco.mjx`` on that XML, ``frame_skip`` substeps in a ``lax.fori_loop``
-(a loop primitive: compile time does not grow with the frame skip), with MuJoCo C's
-plane-capsule contact frames (:mod:`envs.mamujoco.physics`; MJX's own rule rotates the
-Ant's foot friction pyramids).
+(a loop primitive: compile time does not grow with the frame skip; the fast profile may
+split each into ``substeps_per_frame`` shorter ones, :mod:`envs.mamujoco.model`), with
+MuJoCo C's plane-capsule contact frames (:mod:`envs.mamujoco.physics`; MJX's own rule
+rotates the Ant's foot friction pyramids).
 
 Semantics (Gymnasium v5 + ``gymnasium_robotics.mamujoco_v1``, with the choices below):
 
 * Reward: the single-agent v5 reward, copied to every agent (``reward f32[n]``, all equal).
-  ``forward = (x_after - x_before) / dt`` with ``dt = timestep * frame_skip`` (Ant: the
-  torso body's ``xpos``, which, as in MuJoCo C after ``mj_step``, is the position computed
-  at the start of the last substep; HalfCheetah/Walker2d: ``qpos[0]``); ``ctrl_cost`` is on
-  the action as given (after the NaN rule below, before clipping), like Gymnasium's.
+  ``forward = (x_after - x_before) / dt`` with ``dt`` = the XML's timestep x ``frame_skip``
+  in every profile (Ant: the torso body's ``xpos``, which, as in MuJoCo C after
+  ``mj_step``, is the position computed at the start of the last substep;
+  HalfCheetah/Walker2d: ``qpos[0]``); ``ctrl_cost`` is on the action as given (after the
+  NaN rule below, before clipping), like Gymnasium's.
 * Termination: Ant unless the state is finite and ``0.2 <= z <= 1``; Walker2d unless
   ``0.8 < z < 2`` and ``-1 < angle < 1``; HalfCheetah never. One departure: a non-finite
   physics state terminates every task (the reference would run on with NaNs).
