@@ -25,6 +25,10 @@ experiments/checkpoints/mafis_online/<task>/ (the learner only: ``load_policy`` 
 ``mafis eval`` open them; the replay buffer stays in the full run under ``--runs-dir``).
 
     python experiments/online.py --tasks mpe/simple_spread --updates 1000
+
+MaMuJoCo on CPU: the budget and commands are in experiments/table1.py's docstring (same
+arguments plus ``--warmup-steps 50``: the preset's 1000 warm-up steps per env would be the
+first 200 updates, all of a CPU budget).
 """
 
 from __future__ import annotations

@@ -27,6 +27,27 @@ directories: ``mafis eval`` and ``load_policy`` open them). Rows already in the 
 the same budget and data are skipped (``--redo`` recomputes them).
 
     python experiments/table1.py --tasks mpe/simple_spread --updates 2000
+
+MaMuJoCo on 2 shared CPU cores (no GPU time for these rows). Measured on this CPU at load
+~6-8 (others' jobs), `quick` preset (continuous MAFIS: MLP (64, 64), mixer (64,), batch 256,
+SGLD K=10 N=8; BC: MLP (64, 64), batch 256), 5 seeds vmapped:
+
+    task          MAFIS s/update  BC s/update  10-episode eval, 5 seeds: MAFIS / BC (compile+first)
+    HalfCheetah   0.46-0.53       0.003        37 s / 15 s   (93 s / 53 s)
+    Walker2d      0.33            0.004        23 s / 7 s    (48 s / 47 s)
+    Ant           0.53            0.006        59 s / 37 s   (115 s / 86 s)
+
+(online MAFIS, 20 envs x 5 steps per update: 1.55 s/update on HalfCheetah, vs 0.53 offline in
+the same process). The fixed costs (compiles, 1000-step evaluations) dominate, so the plan
+for the three tasks in ~40 CPU-minutes is 150 updates per seed (100 if the data come late),
+chunks of 50, learning-curve points every 50 updates on 2 episodes per seed, the final
+checkpoint on the paper's 10 episodes per seed, R_random over 10 episodes; offline rows of
+all three tasks first, then the online rows (online.py, same budget, which reuses these
+offline MAFIS runs as its comparison at equal updates):
+
+    A="--updates 150 --seeds 5 --updates-per-chunk 50 --eval-every 50 --curve-episodes 2 --final-episodes 10 --random-episodes 10 --quiet"
+    python experiments/table1.py --tasks mamujoco/halfcheetah_2x3 mamujoco/walker2d_2x3 mamujoco/ant_2x4 $A
+    python experiments/online.py --tasks mamujoco/halfcheetah_2x3 mamujoco/walker2d_2x3 mamujoco/ant_2x4 $A --warmup-steps 50
 """
 
 from __future__ import annotations
