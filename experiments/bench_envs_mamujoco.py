@@ -36,6 +36,7 @@ import json
 import os
 import statistics
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -212,6 +213,38 @@ def run_throughput(cfg, dump=lambda partial: None) -> dict:
         return budget is not None and time.perf_counter() - t_start > budget
 
     jobs, skipped, failed, not_finished = [], {}, {}, []
+    rows: dict = {}
+    timed: set = set()
+    lock = threading.Lock()
+
+    def locked_dump(partial: dict) -> None:
+        with lock:
+            dump(partial)
+
+    def watchdog() -> None:
+        # The main thread can be stuck in one long trace or compile past the budget: write
+        # what is timed and leave (compiles in worker threads cannot be interrupted).
+        with lock:
+            left = [str(j[0]) for j in jobs if str(j[0]) not in timed | set(skipped) | set(failed)]
+            dump(
+                {
+                    "throughput": rows,
+                    "skipped": skipped,
+                    "failed": failed,
+                    "not_finished": left,
+                    "partial": True,
+                    "stopped_by_watchdog_at_s": time.perf_counter() - t_start,
+                }
+            )
+            print(f"wall budget {budget} s exceeded: wrote partial results, exiting", flush=True)
+            os._exit(0)
+
+    dog = None
+    if budget is not None:
+        dog = threading.Timer(budget + 15.0, watchdog)
+        dog.daemon = True
+        dog.start()
+    locked_dump({"throughput": rows, "partial": True, "started": True})
     for task in tasks:
         for batch in batches:
             for profile in profiles:
@@ -285,7 +318,6 @@ def run_throughput(cfg, dump=lambda partial: None) -> dict:
         futures[pool.submit(compile_one, ident, *low)] = ident
     lower_s = time.perf_counter() - t_start
 
-    rows: dict = {}
     exes: dict = {}
 
     def record(ident, times, reward_ok, qpos_ok, **extra):
@@ -309,7 +341,8 @@ def run_throughput(cfg, dump=lambda partial: None) -> dict:
             f"compiles running {extra.get('compiles_running_while_timed', 0)})",
             flush=True,
         )
-        dump({"throughput": rows, "skipped": skipped, "failed": failed, "partial": True})
+        timed.add(str(ident))
+        locked_dump({"throughput": rows, "skipped": skipped, "failed": failed, "partial": True})
         return row
 
     pending = set(futures)
@@ -365,6 +398,8 @@ def run_throughput(cfg, dump=lambda partial: None) -> dict:
     for f in pending:
         f.cancel()
     pool.shutdown(wait=False, cancel_futures=True)
+    if dog is not None:
+        dog.cancel()
     return {
         "throughput": rows,
         "skipped": skipped,
