@@ -44,7 +44,6 @@ from pathlib import Path
 from typing import Literal
 
 import jax
-import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 for p in (REPO, REPO / "experiments"):
@@ -235,7 +234,7 @@ def export_seed0(out, task: str, args: OnlineArgs, expert, rand) -> Path:
     return dest
 
 
-def plot_task(task, online_dir, offline_steps, offline_values, transitions_per_update, expert, rand, path,
+def plot_task(task, online_dir, offline_dir, offline_steps, offline_values, transitions_per_update, expert, rand, path,
               curve_episodes=table1.PAPER_EPISODES):
     """Return against env steps (per seed): online, and offline at equal updates."""
     import matplotlib
@@ -244,16 +243,11 @@ def plot_task(task, online_dir, offline_steps, offline_values, transitions_per_u
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.5, 4))
-    curves = [("MAFIS online", *table1.learning_curve(online_dir))]
-    if len(offline_steps):
-        curves.append(("MAFIS offline (same updates)", offline_steps, offline_values))
-    for label, steps, values in curves:
-        if not len(steps):
-            continue
-        x = np.asarray(steps) * transitions_per_update
-        mean, std = np.nanmean(values, 1), np.nanstd(values, 1)
-        (line,) = ax.plot(x, mean, label=f"{label} ({values.shape[1]} seeds)")
-        ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+    table1.plot_curve(ax, "MAFIS online", *table1.learning_curve(online_dir), table1.final_point(online_dir),
+                      transitions_per_update)
+    if offline_dir is not None:
+        table1.plot_curve(ax, "MAFIS offline (same updates)", offline_steps, offline_values,
+                          table1.final_point(offline_dir), transitions_per_update)
     ax.axhline(expert["return"], color="k", ls="--", lw=1, label="expert (demonstrations)")
     ax.axhline(rand["return"], color="gray", ls=":", lw=1, label="uniform random")
     ax.set_xlabel(f"env steps per seed (online; offline: updates x {transitions_per_update})")
@@ -368,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
                 row["train_seconds"] = old_seconds[row["episodes"]]
         rows = [x for x in rows if x["task"] != task] + new
         dest = export_seed0(out, task, args, expert, rand)
-        plot_task(task, out["run_dir"], off_steps, off_values, o.transitions_per_update, expert, rand,
+        plot_task(task, out["run_dir"], off_dir, off_steps, off_values, o.transitions_per_update, expert, rand,
                   args.results_dir / f"table1_online_{table1.task_name(task)}.png", args.curve_episodes)
         rows.sort(key=lambda x: (TASKS.index(x["task"]), x["episodes"]))
         args.results_dir.mkdir(parents=True, exist_ok=True)

@@ -383,6 +383,32 @@ def learning_curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(steps), values
 
 
+def final_point(run_dir: Path) -> tuple[int, float, float, int] | None:
+    """(step, mean, std over seeds, episodes per seed) of a run's final evaluation (eval.json)."""
+    path = Path(run_dir) / "eval.json"
+    if not path.is_file():
+        return None
+    d = json.loads(path.read_text())
+    r = np.asarray(d["per_seed"]["return_mean"], np.float64)
+    return int(d["step"]), float(r.mean()), float(r.std()), int(d["episodes_per_seed"])
+
+
+def plot_curve(ax, label: str, steps, values, final, scale: float = 1.0) -> None:
+    """Mean over seeds with std shaded (markers: a few points must still show), and the
+    final evaluation as a point with a std bar."""
+    color = None
+    if len(steps):
+        x = np.asarray(steps) * scale
+        mean, std = np.nanmean(values, 1), np.nanstd(values, 1)
+        (line,) = ax.plot(x, mean, marker="o", ms=3, label=f"{label} ({values.shape[1]} seeds)")
+        ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+        color = line.get_color()
+    if final is not None:
+        step, mean, std, episodes = final
+        ax.errorbar([step * scale], [mean], yerr=[std], fmt="s", ms=6, capsize=4, color=color,
+                    label=f"{label}, final ({episodes} episodes/seed)")
+
+
 def plot_task(task: str, run_dirs: dict[str, Path], expert, rand, path: Path,
               curve_episodes: int = PAPER_EPISODES) -> None:
     """Return against updates, mean over seeds with std shaded, per method."""
@@ -394,11 +420,7 @@ def plot_task(task: str, run_dirs: dict[str, Path], expert, rand, path: Path,
     fig, ax = plt.subplots(figsize=(6, 4))
     for method, run_dir in run_dirs.items():
         steps, values = learning_curve(run_dir)
-        if not len(steps):
-            continue
-        mean, std = np.nanmean(values, 1), np.nanstd(values, 1)
-        (line,) = ax.plot(steps, mean, label=f"{method.upper()} ({values.shape[1]} seeds)")
-        ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+        plot_curve(ax, method.upper(), steps, values, final_point(run_dir))
     ax.axhline(expert["return"], color="k", ls="--", lw=1, label="expert (demonstrations)")
     ax.axhline(rand["return"], color="gray", ls=":", lw=1, label="uniform random")
     ax.set_xlabel("gradient updates")
