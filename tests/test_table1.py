@@ -106,3 +106,44 @@ def test_random_returns_are_cached(table1, tmp_path):
     cache.write_text(json.dumps({k: [-1.0, -2.0] for k in known}))  # the cache is what is read back
     assert table1.random_returns(env, 3, tmp_path) == (-1.0, -2.0)
     assert table1.random_returns(env, 3) == first  # no cache: measured again, same key
+
+
+@pytest.mark.slow
+def test_mamujoco_rows_end_to_end(table1, tmp_path):
+    """table1.py then online.py on a HalfCheetah stand-in (random demonstrations, the experts'
+    shapes): rows, curves, seed-0 runs that load_policy opens, and the offline row reused."""
+    import jax
+
+    from envs import make
+    from mafis_jax import load_policy
+    from mafis_jax.data import make_meta, save_demonstrations
+    from mafis_jax.data.synthetic import random_demonstrations
+
+    sys.path.insert(0, str(REPO / "experiments"))
+    import online
+
+    task, name = "mamujoco/halfcheetah_2x3", "mamujoco_halfcheetah_2x3"
+    env = make(task, obs_mode="global")
+    (tmp_path / "data").mkdir()
+    save_demonstrations(tmp_path / "data" / f"{name}.h5", random_demonstrations(env, jax.random.key(0), 1),
+                        make_meta(env, source="random stand-in"))
+    common = ["--tasks", task, "--data-dir", str(tmp_path / "data"), "--updates", "2", "--seeds", "2",
+              "--updates-per-chunk", "1", "--eval-every", "1", "--curve-episodes", "1", "--final-episodes", "10",
+              "--random-episodes", "2", "--results-dir", str(tmp_path / "results"),
+              "--checkpoints-dir", str(tmp_path / "ck"), "--quiet"]
+    assert table1.main(common + ["--runs-dir", str(tmp_path / "t1")]) == 0
+    rows = json.loads((tmp_path / "results" / "table1_offline.json").read_text())
+    assert sorted((r["method"], r["episodes"], r["seeds"], r["updates"]) for r in rows) == [
+        ("bc", 10, 2, 2), ("mafis", 10, 2, 2)]
+    assert (tmp_path / "results" / f"table1_{name}.png").is_file()
+    assert online.main(common + ["--runs-dir", str(tmp_path / "on"), "--offline-runs-dir", str(tmp_path / "t1"),
+                                 "--num-envs", "2", "--warmup-steps", "1"]) == 0
+    (row,) = json.loads((tmp_path / "results" / "table1_online.json").read_text())
+    mafis = next(r for r in rows if r["method"] == "mafis")
+    assert row["mode"] == "online" and row["env_steps_per_seed"] == 2 * 2 * 5
+    assert row["offline_at_equal_updates"]["per_seed_return"] == mafis["per_seed_return"]  # reused, not retrained
+    assert not (tmp_path / "on" / "offline").exists()
+    for method, mode in (("mafis", "offline"), ("bc", "offline"), ("mafis", "online")):
+        policy = load_policy(tmp_path / "ck" / f"{method}_{mode}" / name)
+        obs = jax.numpy.zeros((env.num_agents, env.obs_size))
+        assert policy.act(jax.random.key(1), obs).shape == (env.num_agents, env.action_space.shape[0])
