@@ -7,27 +7,34 @@
 # Running it again resumes every run (without env state: envs re-reset, not bitwise; the
 # env checkpoint is switched off because it is hundreds of MB of mjx.Data per run).
 #
+# Runs go to experiments/experts/gpu/mamujoco_<task>/ (not to the shipped
+# experiments/experts/mamujoco_<task>/, which hold CPU stand-in experts: a GPU run must not
+# resume them or mix its checkpoints with theirs).
+#
 # With OUT set, packs what comes back through a device command:
-#   $OUT/mamujoco_<task>.tar.gz   the run directory (config, learner checkpoint, metrics, tb,
-#                                 eval.json), to unpack in experiments/experts/
+#   $OUT/mamujoco_<task>.tar.gz   gpu/mamujoco_<task>/ (config, learner checkpoint, metrics,
+#                                 tb, eval.json), to unpack with -C experiments/experts
 #   $OUT/logs_results.tar.gz      the three logs and experiments/results/experts/mamujoco_*
 #
 # Device command (from the repo root; carry [".whl"]; timeout_s 600; expected ~500 s: pip ~20 s,
 # start + init compile ~30 s, 380 s budget (first-chunk compile included), eval ~60 s, packing):
 #   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl && export PYTHONPATH=/tmp/site:$PWD || exit; nvidia-smi -L; bash experiments/experts/train_mamujoco.sh 380
-# Afterwards, on this machine:
+# Afterwards, on this machine (from the repo root):
 #   for t in ant_2x4 halfcheetah_2x3 walker2d_2x3; do tar -xzf <files_at>/mamujoco_$t.tar.gz -C experiments/experts; done
-#   tar -xzf <files_at>/logs_results.tar.gz     # logs in experiments/experts/logs/, results in place
+#   tar -xzf <files_at>/logs_results.tar.gz     # logs in experiments/experts/gpu/logs/, results in place
 # The second command is the same line: the unpacked run directories (untracked, not
-# ignored) travel with the working tree and resume.
+# ignored) travel with the working tree and resume. To ship the GPU experts:
+#   for t in ant_2x4 halfcheetah_2x3 walker2d_2x3; do git rm -rq experiments/experts/mamujoco_$t; mv experiments/experts/gpu/mamujoco_$t experiments/experts/; done
+#   bash experiments/experts/finish_mamujoco.sh   # CPU: MuJoCo C eval, 20-episode datasets, summary
+# then drop BELOW_TARGET entries in tests/data/test_shipped.py for targets now met, and commit.
 #
 # Environment knobs (for a CPU smoke run of this script): TASKS, EXPERTS_DIR (default
-# experiments/experts), RESULTS_DIR (default experiments/results/experts), EXPERT_ARGS
+# experiments/experts/gpu), RESULTS_DIR (default experiments/results/experts), EXPERT_ARGS
 # (extra `mafis expert` flags, e.g. "--num-envs 4 --chunk-updates 1 --eval-episodes 1").
 set -uo pipefail
 budget=${1:-380}
 read -r -a tasks <<< "${TASKS:-ant_2x4 halfcheetah_2x3 walker2d_2x3}"
-dir=${EXPERTS_DIR:-experiments/experts}
+dir=${EXPERTS_DIR:-experiments/experts/gpu}
 results=${RESULTS_DIR:-experiments/results/experts}
 logs=$dir/logs
 mkdir -p "$logs"
@@ -52,7 +59,7 @@ done
 if [ -n "${OUT:-}" ]; then
   for t in "${tasks[@]}"; do
     [ -d "$dir/mamujoco_$t" ] &&
-      tar -czf "$OUT/mamujoco_$t.tar.gz" -C "$dir" --exclude=env_state "mamujoco_$t"
+      tar -czf "$OUT/mamujoco_$t.tar.gz" -C "$(dirname "$dir")" --exclude=env_state "$(basename "$dir")/mamujoco_$t"
   done
   tar -czf "$OUT/logs_results.tar.gz" "$logs" $(ls "$results"/mamujoco_* 2>/dev/null)
   ls -la "$OUT"
