@@ -140,8 +140,8 @@ def online_settings(preset, args: OnlineArgs):
 
 def run_online(env, preset, demos, source, args: OnlineArgs):
     """Train (or resume) all seeds online; evaluate the final checkpoint like table1.py."""
-    import mafis_jax
     from mafis_jax.algos.mafis import make_explore_step
+    from mafis_jax.presets import run_config
     from mafis_jax.train import online_program, run_training
     from mafis_jax.types import EnvSpec
 
@@ -154,12 +154,10 @@ def run_online(env, preset, demos, source, args: OnlineArgs):
         final_eval_episodes=args.final_episodes, max_checkpoints=2,
     )
     run_dir = args.runs_dir / table1.task_name(env.id) / "mafis_online"
-    config = {
-        "algo": algo.name, "env_id": env.id, "env_options": dict(preset.env_options),
-        "algo_config": algo_cfg.to_dict(), "spec": spec.to_dict(), "version": mafis_jax.__version__,
-        "profile": args.profile, "mode": "online", "online": online.to_dict(),
-        "data": {**source, "num_episodes": demos.num_episodes},
-    }
+    config = run_config(
+        algo, algo_cfg, env, preset.env_options, args.profile,
+        data={**source, "num_episodes": demos.num_episodes}, online=online,
+    )
     program = online_program(algo, make_explore_step(algo_cfg, spec), env, online)
     already_done = ckpt.latest_step(run_dir) == args.updates  # nothing to train: keep the old time
     t0 = time.time()

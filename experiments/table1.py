@@ -234,21 +234,15 @@ def random_returns(env, episodes: int, cache_dir: Path | None = None) -> tuple[f
 
 
 def make_method(method: str, preset, profile: str, spec):
-    """``(algo, algo_cfg)`` of ``method`` with the preset's hyper-parameters."""
-    mafis_cfg, _ = preset.profile(profile)
-    if method == "mafis":
-        from mafis_jax.algos.mafis import make_mafis
+    """``(algo, algo_cfg)`` of ``method`` with the preset profile's hyper-parameters."""
+    from mafis_jax.presets import make_algo
 
-        return make_mafis(mafis_cfg, spec), mafis_cfg
-    from mafis_jax.algos.bc import bc_config_from_mafis, make_bc
-
-    cfg = bc_config_from_mafis(mafis_cfg)
-    return make_bc(cfg, spec), cfg
+    return make_algo(method, preset.profile(profile)[0], spec)
 
 
 def run_method(method, env, preset, demos, source, args: Table1Args):
     """Train (or resume) all seeds of ``method``; returns what the rows and exports need."""
-    import mafis_jax
+    from mafis_jax.presets import run_config
     from mafis_jax.train import run_training
     from mafis_jax.types import EnvSpec
 
@@ -264,16 +258,10 @@ def run_method(method, env, preset, demos, source, args: Table1Args):
         max_checkpoints=2,
     )
     run_dir = args.runs_dir / task_name(env.id) / f"{method}_offline"
-    config = {
-        "algo": algo.name,
-        "env_id": env.id,
-        "env_options": dict(preset.env_options),
-        "algo_config": algo_cfg.to_dict(),
-        "spec": spec.to_dict(),
-        "version": mafis_jax.__version__,
-        "profile": args.profile,
-        "data": {**source, "num_episodes": demos.num_episodes},
-    }
+    config = run_config(
+        algo, algo_cfg, env, preset.env_options, args.profile,
+        data={**source, "num_episodes": demos.num_episodes},
+    )
     if (run_dir / "config.json").is_file():
         old = ckpt.read_config(run_dir).get("data", {}).get("sha1")
         if old != source.get("sha1"):  # the trainer's resume check does not look at the data

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Literal
 
 from mafis_jax.config import MafisConfig, OnlineConfig, RunConfig
-from mafis_jax.presets import default_demonstrations, load_preset, make_algo, task_name
+from mafis_jax.presets import default_demonstrations, load_preset, make_algo, run_config, task_name
 from mafis_jax.train import ConfigMismatchError, NonFiniteLossError, online_program, run_training
 
 __all__ = ["TrainArgs", "main"]
@@ -93,7 +93,6 @@ def main(argv: list[str] | None = None) -> int:
     import shutil
     import sys
 
-    import mafis_jax
     from envs import make
     from mafis_jax.data import DemonstrationsError, load_demonstrations_with_meta
     from mafis_jax.types import EnvSpec
@@ -139,22 +138,20 @@ def main(argv: list[str] | None = None) -> int:
         "return_mean": float(demos.returns().mean()),
         "return_24_mean": float(demos.returns(24).mean()),
     }
-    config = {
-        "algo": algo.name,
-        "env_id": env.id,
-        "env_options": dict(preset.env_options),
-        "algo_config": algo_cfg.to_dict(),
-        "spec": spec.to_dict(),
-        "version": mafis_jax.__version__,
-        "profile": args.profile,
-        **({"mode": "online", "online": args.online.to_dict()} if args.mode == "online" else {}),
-        "data": {
+    config = run_config(
+        algo,
+        algo_cfg,
+        env,
+        preset.env_options,
+        args.profile,
+        data={
             "path": str(data_path),
             "num_episodes": demos.num_episodes,
             "source": meta.get("source", meta.get("expert")),
             **demo_returns,
         },
-    }
+        online=args.online if args.mode == "online" else None,
+    )
     print(
         f"{args.method.upper()}{' (online)' if args.mode == 'online' else ''} on {env.id}: {run_cfg.num_updates} updates x "
         f"{run_cfg.num_seeds} seed(s), {demos.num_episodes} demonstration episodes from {data_path} -> {run_dir}"
