@@ -43,7 +43,6 @@ import dataclasses
 import datetime
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -225,28 +224,6 @@ def time_task(task: str, num_devices: int, cfg: ScalingConfig) -> dict:
 # the driver: one process per (task, device count)
 
 
-def _nvidia_smi() -> str | None:
-    try:
-        out = subprocess.run(
-            ["nvidia-smi", "-L"], capture_output=True, text=True, check=True, timeout=60
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None
-
-
-def _cpu_name() -> str:
-    model = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{model} ({os.cpu_count()} logical cores; JAX on CPU with forced host devices)"
-
-
 def _child_env(platform_: str, k: int) -> dict[str, str]:
     env = {
         **os.environ,
@@ -267,7 +244,9 @@ def _child_env(platform_: str, k: int) -> dict[str, str]:
 
 def resolve_platform(cfg: ScalingConfig) -> tuple[str, str | None]:
     """``(platform, nvidia-smi -L text or None)``: auto is gpu when nvidia-smi lists a GPU."""
-    smi = _nvidia_smi()
+    from mafis_jax.hardware import nvidia_smi_list
+
+    smi = nvidia_smi_list()
     return (cfg.platform if cfg.platform != "auto" else ("gpu" if smi else "cpu")), smi
 
 
@@ -339,8 +318,11 @@ def run(cfg: ScalingConfig, platform_: str, smi: str | None) -> dict:
     efficiency = {
         name: [v / k for v, k in zip(sp, cfg.gpus, strict=True)] for name, sp in speedup.items()
     }
+    from mafis_jax.hardware import cpu_model
+
+    cpu_device = f"{cpu_model()} ({os.cpu_count()} logical cores; JAX on CPU with forced host devices)"
     return {
-        "device": smi if platform_ == "gpu" else _cpu_name(),
+        "device": smi if platform_ == "gpu" else cpu_device,
         "platform": platform_,
         "smoke": cfg.smoke,
         "gpus": list(cfg.gpus),
