@@ -139,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     from mafis_jax.algos.mafis import make_explore_step, make_mafis
     from mafis_jax.config import RunConfig
     from mafis_jax.hardware import device_name
-    from mafis_jax.train import load_preset, make_train_chunk, online_program, seed_keys, split_root
+    from mafis_jax.presets import load_preset
+    from mafis_jax.train import make_train_chunk, online_program, seed_keys, split_root
     from mafis_jax.types import EnvSpec
 
     args = tyro.cli(BenchArgs, args=argv, prog="experiments/bench_online.py")

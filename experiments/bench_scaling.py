@@ -137,8 +137,9 @@ def time_task(task: str, num_devices: int, cfg: ScalingConfig) -> dict:
 
     from envs import make
     from mafis_jax.config import NetworkConfig, RunConfig
+    from mafis_jax.presets import load_preset, make_algo
     from mafis_jax.sharding import seed_placement
-    from mafis_jax.train import load_preset, make_algo, make_train_chunk, seed_keys, split_root
+    from mafis_jax.train import make_train_chunk, seed_keys, split_root
     from mafis_jax.types import EnvSpec
 
     devices = jax.devices()

@@ -574,7 +574,7 @@ def main(argv: list[str] | None = None) -> int:
     import tyro
 
     from envs import make
-    from mafis_jax.train import load_preset
+    from mafis_jax.presets import load_preset
 
     args = tyro.cli(Table1Args, args=argv, prog="experiments/table1.py")
     dev = jax.devices()[0]

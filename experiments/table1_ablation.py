@@ -56,7 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     from envs import make
     from mafis_jax.algos.mafis import make_mafis
     from mafis_jax.evaluate import make_seed_evaluator
-    from mafis_jax.train import load_preset, make_train_chunk, split_root
+    from mafis_jax.presets import load_preset
+    from mafis_jax.train import make_train_chunk, split_root
     from mafis_jax.types import EnvSpec
 
     args = tyro.cli(AblationArgs, args=argv, prog="experiments/table1_ablation.py")

@@ -68,7 +68,6 @@ __all__ = [
     "make_online_train_chunk",
     "online_program",
     "run_training",
-    "main",
 ]
 
 
@@ -615,22 +614,3 @@ def run_training(
         run_dir=run_dir, state=state, num_updates=step, metrics=last, evaluation=evaluation,
         final_stats=final_stats,
     )
-
-
-# The task-level helpers moved to mafis_jax.presets and the CLI to mafis_jax.train_cli;
-# these names stay importable from here for existing scripts.
-from mafis_jax.presets import (  # noqa: E402, F401
-    DATA_DIR,
-    PRESET_DIR,
-    default_demonstrations,
-    load_preset,
-    make_algo,
-    task_name,
-)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``mafis train`` (see :mod:`mafis_jax.train_cli`)."""
-    from mafis_jax.train_cli import main as train_main
-
-    return train_main(argv)

@@ -261,7 +261,7 @@ def test_host_loop_resumes_online_runs_exactly_and_load_policy_opens_them(tmp_pa
 
 
 def test_cli_online_is_mafis_only(capsys):
-    from mafis_jax.train import main
+    from mafis_jax.train_cli import main
 
     assert main(["--mode", "online", "--method", "bc"]) == 2
     assert "MAFIS only" in capsys.readouterr().err
