@@ -47,10 +47,11 @@ def tasks() -> dict[str, tuple[str, PPOConfig, dict[str, Any]]]:
                                    ent_coef=1e-3)
     return {
         "mpe/simple_spread": ("mappo", MPE_CONFIG, {}),
-        # action_factors=(5, 10) (move x word heads) is available; a 5M-step CPU trial with it
-        # did not escape the no-communication plateau either, so the shipped preset keeps the
-        # joint head it was trained with.
-        "mpe/simple_reference": ("mappo", MPE_CONFIG, {}),
+        # Plain MAPPO plateaus at about -15.7 (24-step) here, ~100M env steps: the agents never
+        # learn to talk (action_factors=(5, 10) did not escape the plateau either). Kickstarting
+        # from the scripted heuristic (say the partner's goal, go where told) for the first 100
+        # updates, then plain PPO, learns the protocol within minutes on a CPU.
+        "mpe/simple_reference": ("mappo", dataclasses.replace(MPE_CONFIG, teacher="heuristic", kickstart_updates=100), {}),
         "mpe/simple_speaker_listener": ("mappo", MPE_CONFIG, {}),
         "mamujoco/ant_2x4": ("ppo", ant, mujoco_opts),
         "mamujoco/halfcheetah_2x3": ("ppo", halfcheetah, mujoco_opts),

@@ -36,7 +36,8 @@ from flax import struct
 
 from envs.core import AutoReset, LogWrapper
 
-__all__ = ["PPOConfig", "PolicyModel", "Learner", "EnvCarry", "PPOState", "PPO", "make_ppo", "RunningNorm", "gae"]
+__all__ = ["PPOConfig", "PolicyModel", "Learner", "EnvCarry", "PPOState", "PPO", "make_ppo", "RunningNorm", "gae",
+           "kickstart_weight"]
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -84,6 +85,17 @@ class PPOConfig:
     """discrete only: the action is a mixed-radix number a = d0 + F0 * (d1 + F1 * ...) of
     independent parts (MPE simple_reference: (5, 10) = move x word); the actor then has one
     head per part and the joint logits are their sum (a product distribution)."""
+    teacher: str = ""
+    """kickstarting (Schmitt et al. 2018, "Kickstarting deep reinforcement learning"): a
+    scripted teacher whose actions the actor is also trained to imitate, "" for none or
+    "heuristic" (the env's scripted policy, :mod:`envs.mpe.heuristics`). The loss adds
+    ``w * -log pi(a_teacher | obs)`` over the rollout's states, ``w`` decaying linearly from
+    ``kickstart_coef`` to 0 over the first ``kickstart_updates`` updates; after that the run
+    is plain PPO (the teacher only shapes where the search starts)."""
+    kickstart_coef: float = 1.0
+    """initial weight of the teacher's cross-entropy (with ``teacher``)."""
+    kickstart_updates: int = 0
+    """updates over which that weight decays to 0 (with ``teacher``; must be > 0)."""
 
     @property
     def num_updates(self) -> int:
@@ -220,8 +232,24 @@ def gae(rewards, values, next_values, terminated, done, gamma, lam):
     return adv, adv + values
 
 
-def make_ppo(cfg: PPOConfig, env, model: PolicyModel) -> PPO:
-    """Build the PPO run for ``env`` (a base environment; auto-reset and logging added here)."""
+def kickstart_weight(cfg: PPOConfig, update: jax.Array) -> jax.Array:
+    """f32[]: the teacher loss weight at ``update`` (linear decay to 0, see ``PPOConfig.teacher``)."""
+    if not cfg.teacher:
+        return jnp.zeros(())
+    frac = 1.0 - update.astype(jnp.float32) / cfg.kickstart_updates
+    return cfg.kickstart_coef * jnp.clip(frac, 0.0, 1.0)
+
+
+def make_ppo(cfg: PPOConfig, env, model: PolicyModel, teacher: Callable | None = None) -> PPO:
+    """Build the PPO run for ``env`` (a base environment; auto-reset and logging added here).
+
+    ``teacher`` (with ``cfg.teacher`` set): ``(obs f32[n, o] raw, avail bool[n, A] | None) ->
+    raw actions`` of one env, the scripted policy kickstarting the actor.
+    """
+    if bool(cfg.teacher) != (teacher is not None):
+        raise ValueError(f"cfg.teacher={cfg.teacher!r} needs a teacher function (and none without it)")
+    if cfg.teacher and cfg.kickstart_updates <= 0:
+        raise ValueError(f"teacher {cfg.teacher!r}: kickstart_updates must be > 0, got {cfg.kickstart_updates}")
     train_env = LogWrapper(AutoReset(env))
     critic_net = mlp(cfg.hidden, 1, out_scale=1.0)
     n_total = cfg.num_chunks * cfg.chunk_updates * cfg.update_epochs * cfg.num_minibatches
@@ -295,6 +323,8 @@ def make_ppo(cfg: PPOConfig, env, model: PolicyModel) -> PPO:
             "ep_return": ts_new.info["returned_episode_return"],
             "ep_length": ts_new.info["returned_episode_length"],
         }
+        if teacher is not None:  # the teacher reads the raw (unnormalized) observation
+            traj["teacher"] = jax.vmap(teacher)(ts.obs, ts.avail_actions)
         return (learner, EnvCarry(env_state=env_state, ts=ts_new)), traj
 
     def loss_fn(params, learner: Learner, mb):
@@ -314,7 +344,13 @@ def make_ppo(cfg: PPOConfig, env, model: PolicyModel) -> PPO:
         entropy = ent.mean()
         loss = pg + cfg.vf_coef * vf - cfg.ent_coef * entropy
         approx_kl = ((ratio - 1) - jnp.log(ratio)).mean()
-        return loss, {"policy_loss": pg, "value_loss": vf, "entropy": entropy, "approx_kl": approx_kl}
+        info = {"policy_loss": pg, "value_loss": vf, "entropy": entropy, "approx_kl": approx_kl}
+        if teacher is not None:
+            logp_t, _ = jax.vmap(model.log_prob, in_axes=(None, 0, 0, 0, 0))(actor, obs, gs, mb["avail"], mb["teacher"])
+            info["kickstart_loss"] = -logp_t.mean()
+            info["kickstart_weight"] = kickstart_weight(cfg, learner.update)
+            loss = loss + info["kickstart_weight"] * info["kickstart_loss"]
+        return loss, info
 
     def update_step(state: PPOState, _):
         learner = state.learner
@@ -326,7 +362,8 @@ def make_ppo(cfg: PPOConfig, env, model: PolicyModel) -> PPO:
         if cfg.normalize_obs:  # stats of this batch apply from the next rollout on
             new_obs_norm = learner.obs_norm.update(traj["obs"].reshape(-1, *traj["obs"].shape[2:]))
             new_gs_norm = learner.gs_norm.update(traj["gs"].reshape(-1, *traj["gs"].shape[2:]))
-        batch = {k: traj[k] for k in ("obs", "gs", "avail", "raw", "logp", "value") if traj[k] is not None}
+        names = ("obs", "gs", "avail", "raw", "logp", "value") + (("teacher",) if teacher is not None else ())
+        batch = {k: traj[k] for k in names if traj[k] is not None}
         batch["adv"], batch["ret"] = adv, ret
         batch = jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), batch)
         if traj["avail"] is None:

@@ -16,7 +16,7 @@ import numpy as np
 
 from mafis_jax.experts.core import PolicyModel, PPOConfig, make_ppo, mlp
 
-__all__ = ["make_mappo_model", "make_mappo", "load_policy", "MPE_CONFIG"]
+__all__ = ["make_mappo_model", "make_mappo", "make_teacher", "load_policy", "MPE_CONFIG"]
 
 # MPE (25-step episodes, 2-3 agents). Sized for one GPU: 1024 envs x 25 steps (one episode)
 # per update; a constant learning rate, so a run cut by a time budget (max_seconds) is not
@@ -85,9 +85,22 @@ def make_mappo_model(env, hidden: tuple[int, ...], action_factors: tuple[int, ..
     return PolicyModel(init=init, sample=sample, log_prob=log_prob, mode=mode)
 
 
+def make_teacher(name: str, env):
+    """The kickstarting teacher ``(obs f32[n, o], avail) -> i32[n]`` named by ``PPOConfig.teacher``
+    ("" -> None; "heuristic" -> the env's scripted policy from :mod:`envs.mpe.heuristics`)."""
+    if not name:
+        return None
+    if name == "heuristic":
+        from envs.mpe.heuristics import heuristic_actions
+
+        act = heuristic_actions(env)  # raises for envs without a scripted policy
+        return lambda obs, avail: act(obs)
+    raise ValueError(f"unknown teacher {name!r}; known: '' (none), 'heuristic'")
+
+
 def make_mappo(cfg: PPOConfig, env):
     """The MAPPO run for a discrete env: ``algo.init(key)``, ``algo.train_chunk(state)``."""
-    return make_ppo(cfg, env, make_mappo_model(env, cfg.hidden, cfg.action_factors))
+    return make_ppo(cfg, env, make_mappo_model(env, cfg.hidden, cfg.action_factors), make_teacher(cfg.teacher, env))
 
 
 def load_policy(run_dir: Path, config: dict[str, Any]):

@@ -91,7 +91,7 @@ def test_shipped_mamujoco_dataset_fresh_rollout(task):
 
 # Shipped experts known to fall short of the paper's; strict, so shipping a better one
 # turns this into a failure that asks for the marker to go.
-BELOW_PAPER = {"mpe_simple_reference": "MAPPO expert plateaus at about -15.7 (24-step): no communication learned"}
+BELOW_PAPER: dict[str, str] = {}
 
 
 @pytest.mark.parametrize(

@@ -102,3 +102,46 @@ def test_factored_actor_is_a_product_distribution():
     np.testing.assert_allclose(ent, want, rtol=1e-4)
     with pytest.raises(ValueError, match="multiply to 49"):
         make_mappo_model(env, (16,), action_factors=(7, 7))
+
+
+def test_kickstart_weight_decays_linearly_to_zero():
+    from mafis_jax.experts.core import kickstart_weight
+
+    cfg = PPOConfig(teacher="heuristic", kickstart_coef=2.0, kickstart_updates=10, **TINY)
+    w = [float(kickstart_weight(cfg, jnp.asarray(u))) for u in (0, 5, 10, 50)]
+    np.testing.assert_allclose(w, [2.0, 1.0, 0.0, 0.0], atol=1e-6)
+    assert float(kickstart_weight(PPOConfig(**TINY), jnp.asarray(0))) == 0.0
+
+
+def test_kickstart_teacher_shapes_the_actor():
+    """A teacher that always says action 0 (reward only for t % A) wins while its weight
+    dominates: the deterministic actor then plays 0 in almost every state."""
+    from mafis_jax.experts.core import make_ppo
+    from mafis_jax.experts.mappo import make_mappo_model
+
+    env = ToyEnv(discrete=True, num_agents=2, num_actions=3, episode_length=4)
+    cfg = PPOConfig(total_timesteps=32 * 12 * 20, lr=1e-3, ent_coef=0.0, teacher="zeros", kickstart_coef=10.0,
+                    kickstart_updates=10**6, **TINY)
+    teacher = lambda obs, avail: jnp.zeros(obs.shape[0], jnp.int32)
+    algo = make_ppo(cfg, env, make_mappo_model(env, cfg.hidden), teacher)
+    state, metrics = jax.jit(algo.train)(jax.random.key(0))
+    demos, _ = rollout(env, algo.policy_step, (), algo.policy_params(state.learner), jax.random.key(1), 32)
+    a = np.asarray(demos.actions)[np.asarray(demos.mask)]
+    assert (a == 0).mean() > 0.95, (a == 0).mean()
+    assert float(metrics["kickstart_loss"][-1]) < float(metrics["kickstart_loss"][0])
+
+
+def test_kickstart_config_errors():
+    from mafis_jax.experts.core import make_ppo
+    from mafis_jax.experts.mappo import make_mappo_model, make_teacher
+
+    env = ToyEnv(discrete=True)
+    model = make_mappo_model(env, (8,))
+    with pytest.raises(ValueError, match="kickstart_updates must be > 0"):
+        make_ppo(PPOConfig(teacher="x", **TINY), env, model, lambda o, a: o[:, 0])
+    with pytest.raises(ValueError, match="needs a teacher function"):
+        make_ppo(PPOConfig(teacher="x", kickstart_updates=3, **TINY), env, model)
+    with pytest.raises(ValueError, match="unknown teacher"):
+        make_teacher("oracle", env)
+    with pytest.raises(ValueError, match="no MPE heuristic"):
+        make_teacher("heuristic", env)
