@@ -159,6 +159,7 @@ def run_online(env, preset, demos, source, args: OnlineArgs):
         data={**source, "num_episodes": demos.num_episodes}, online=online,
     )
     program = online_program(algo, make_explore_step(algo_cfg, spec), env, online)
+    table1.drop_if_other_data(run_dir, source)
     already_done = ckpt.latest_step(run_dir) == args.updates  # nothing to train: keep the old time
     t0 = time.time()
     result = run_training(run_cfg, algo, demos, run_dir, config=config, env=env, quiet=args.quiet,

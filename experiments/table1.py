@@ -262,11 +262,7 @@ def run_method(method, env, preset, demos, source, args: Table1Args):
         algo, algo_cfg, env, preset.env_options, args.profile,
         data={**source, "num_episodes": demos.num_episodes},
     )
-    if (run_dir / "config.json").is_file():
-        old = ckpt.read_config(run_dir).get("data", {}).get("sha1")
-        if old != source.get("sha1"):  # the trainer's resume check does not look at the data
-            print(f"[table1] {run_dir}: trained on other data ({old}); starting it over")
-            shutil.rmtree(run_dir)
+    drop_if_other_data(run_dir, source)
     t0 = time.time()
     result = run_training(run_cfg, algo, demos, run_dir, config=config, env=env, quiet=args.quiet)
     seconds = time.time() - t0
@@ -275,6 +271,19 @@ def run_method(method, env, preset, demos, source, args: Table1Args):
     stats = result.final_stats
     return dict(algo=algo, run_cfg=run_cfg, run_dir=run_dir, config=ckpt.read_config(run_dir),
                 state=result.state, step=result.num_updates, stats=stats, seconds=seconds)
+
+
+def drop_if_other_data(run_dir: Path, source: dict) -> None:
+    """Delete ``run_dir`` if it was trained on other demonstrations than ``source`` (sha1).
+
+    The trainer's resume check compares configs, not the data, so a new dataset under the
+    same path (a re-collected expert) would otherwise resume, or skip, the old run.
+    """
+    if (run_dir / "config.json").is_file():
+        old = ckpt.read_config(run_dir).get("data", {}).get("sha1")
+        if old != source.get("sha1"):
+            print(f"[table1] {run_dir}: trained on other data ({old}); starting it over")
+            shutil.rmtree(run_dir)
 
 
 def algo_summary(algo_config: dict, continuous: bool) -> str:

@@ -147,3 +147,16 @@ def test_mamujoco_rows_end_to_end(table1, tmp_path):
         policy = load_policy(tmp_path / "ck" / f"{method}_{mode}" / name)
         obs = jax.numpy.zeros((env.num_agents, env.obs_size))
         assert policy.act(jax.random.key(1), obs).shape == (env.num_agents, env.action_space.shape[0])
+
+
+def test_a_run_on_other_data_starts_over(table1, tmp_path, capsys):
+    """A re-collected dataset at the same path must not resume (or skip) the old run: offline
+    (table1.py) and online (online.py) runs both go through drop_if_other_data."""
+    run = tmp_path / "mafis_online"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"data": {"sha1": "old"}}))
+    table1.drop_if_other_data(run, {"sha1": "old"})
+    assert run.is_dir()
+    table1.drop_if_other_data(run, {"sha1": "new"})
+    assert not run.exists() and "trained on other data (old)" in capsys.readouterr().out
+    table1.drop_if_other_data(run, {"sha1": "new"})  # nothing there: nothing to do
