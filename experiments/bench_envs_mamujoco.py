@@ -362,13 +362,13 @@ def run_throughput(cfg, dump=lambda partial: None) -> dict:
             try:
                 _, exe, init_exe, compile_s = future.result()
                 running = sum(not f.done() for f in pending)
-                timed = _time_program(exe, init_exe, qpos_fns[ident], key, warmup, repeats)
+                timing = _time_program(exe, init_exe, qpos_fns[ident], key, warmup, repeats)
             except Exception as e:  # a failed compile or run is recorded, the rest go on
                 failed[str(ident)] = f"{type(e).__name__}: {e}"[:500]
                 continue
             exes[ident] = exe, init_exe
             record(
-                ident, *timed, compile_s_concurrent=compile_s, compiles_running_while_timed=running
+                ident, *timing, compile_s_concurrent=compile_s, compiles_running_while_timed=running
             )
 
     # Programs timed while other compiles ran (host threads busy: MJX's solver loops sync
@@ -389,11 +389,11 @@ def run_throughput(cfg, dump=lambda partial: None) -> dict:
                 "compiles_running_while_first_timed": row["compiles_running_while_timed"],
             }
             try:
-                timed = _time_program(*exes[ident], qpos_fns[ident], key, warmup, repeats)
+                timing = _time_program(*exes[ident], qpos_fns[ident], key, warmup, repeats)
             except Exception as e:
                 failed[str(ident) + " retime"] = f"{type(e).__name__}: {e}"[:500]
                 continue
-            record(ident, *timed, compiles_running_while_timed=0, **first)
+            record(ident, *timing, compiles_running_while_timed=0, **first)
     not_finished += [str(futures[f]) for f in pending]
     for f in pending:
         f.cancel()
