@@ -43,3 +43,22 @@ def test_bench_smoke(tmp_path):
     assert rows["mpe2"]["1"]["env_steps_per_s"] > 0 and "extrapolated" in rows["mpe2"]["4"]
     assert set(rows["speedup"]) == {"vs_mpe2"} and rows["jaxmarl"] == {}
     assert bench.main(["--family", "nope"]) == 2
+
+
+def test_mamujoco_throughput_smoke(tmp_path):
+    """The MJX throughput path (lower, compile in a thread, time, re-time, JSON) at 2 envs:
+    a GPU run once died here after its first row (a local shadowed the set of timed rows)."""
+    spec = importlib.util.spec_from_file_location(
+        "bench_envs_mamujoco", ROOT / "experiments" / "bench_envs_mamujoco.py"
+    )
+    bench = importlib.util.module_from_spec(spec)
+    sys.modules["bench_envs_mamujoco"] = bench
+    spec.loader.exec_module(bench)
+    out = tmp_path / "mj.json"
+    argv = ["--tasks", "mamujoco/walker2d_2x3", "--batch-sizes", "2", "--profiles", "fast"]
+    argv += ["--steps", "2", "--repeats", "1", "--warmup", "1", "--baselines", "--compile-threads", "1"]
+    assert bench.main(argv + ["--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    row = report["throughput"]["mamujoco/walker2d_2x3"]["ours_fast"]["2"]
+    assert row["env_steps_per_s"] > 0 and row["qpos_finite_fraction"] == 1.0
+    assert report["failed"] == {} and report["not_finished"] == []
