@@ -7,9 +7,10 @@
 # Running it again resumes every run (without env state: envs re-reset, not bitwise; the
 # env checkpoint is switched off because it is hundreds of MB of mjx.Data per run).
 #
-# Runs go to experiments/experts/gpu/mamujoco_<task>/ (not to the shipped
-# experiments/experts/mamujoco_<task>/, which hold CPU stand-in experts: a GPU run must not
-# resume them or mix its checkpoints with theirs).
+# Runs go to experiments/experts/gpu/mamujoco_<task>/ by default (not to the shipped
+# experiments/experts/mamujoco_<task>/: a new run must not mix its checkpoints with theirs).
+# The shipped experts came from `bash experiments/experts/train_mamujoco.sh 280` on one H200;
+# EXPERTS_DIR=experiments/experts resumes them instead.
 #
 # With OUT set, packs what comes back through a device command:
 #   $OUT/mamujoco_<task>.tar.gz   gpu/mamujoco_<task>/ (config, learner checkpoint, metrics,
