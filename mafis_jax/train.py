@@ -36,6 +36,7 @@ Checkpoints hold the algorithm's TrainState **stacked over seeds** (leading axis
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from collections.abc import Callable
@@ -68,6 +69,8 @@ __all__ = [
     "make_online_train_chunk",
     "online_program",
     "run_training",
+    "data_fingerprint",
+    "ConfigMismatchError",
 ]
 
 
@@ -408,9 +411,27 @@ ONLINE_DIR = "online"  # run_dir/online/checkpoints/<step>: the online state bes
 _RESUME_RUN_KEYS = ("num_seeds", "seed")
 
 
+def data_fingerprint(demos) -> str:
+    """A sha1 of the demonstrations' contents: every leaf's path, dtype, shape and bytes.
+
+    Recorded in config.json as ``data_fingerprint``, so a run directory is never resumed
+    on other data (a re-collected file at the same path, say). Independent of the devices
+    the arrays live on.
+    """
+    h = hashlib.sha1()
+    for path, leaf in jax.tree_util.tree_flatten_with_path(demos)[0]:
+        arr = np.ascontiguousarray(np.asarray(leaf))
+        h.update(f"{jax.tree_util.keystr(path)}|{arr.dtype.str}|{arr.shape}|".encode())
+        h.update(arr.tobytes())
+    return h.hexdigest()
+
+
 def _check_resumable(run_dir: Path, config: dict[str, Any]) -> None:
     saved = ckpt.read_config(run_dir)
     diffs = [k for k in _RESUME_KEYS if k in config and saved.get(k) != config.get(k)]
+    # runs saved before the fingerprint existed carry none: nothing to compare
+    if "data_fingerprint" in saved and saved["data_fingerprint"] != config.get("data_fingerprint"):
+        diffs.append("data_fingerprint (the demonstrations differ)")
     diffs += [k for k in _RESUME_ALWAYS if saved.get(k) != config.get(k)]
     diffs += [
         f"run.{k}"
@@ -446,7 +467,8 @@ def run_training(
         run_dir: where config.json, metrics.jsonl, tb/, checkpoints/ and eval.json go. If
             it already has a checkpoint, training resumes from the latest one (exactly:
             the result equals an uninterrupted run), provided config.json agrees on
-            algo, env, algo_config, spec, seed and num_seeds.
+            algo, env, algo_config, spec, seed, num_seeds and the demonstrations' contents
+            (``data_fingerprint``).
         config: what config.json records besides ``"run"`` (algo, env_id, env_options,
             algo_config, spec, version, data, ...).
         env: the base environment for evaluation; None skips evaluation.
@@ -469,6 +491,7 @@ def run_training(
     run_dir = Path(run_dir)
     say = (lambda s: None) if quiet else print_fn
     config = json.loads(json.dumps({**(config or {}), "run": run_cfg.to_dict()}))  # as on disk
+    config["data_fingerprint"] = data_fingerprint(demos)
     # seeds sharded over jax.devices() (mafis_jax.sharding); one device: plain device_put
     from mafis_jax.sharding import seed_placement
 

@@ -24,6 +24,7 @@ from mafis_jax.rollout import rollout
 from mafis_jax.train import (
     ConfigMismatchError,
     NonFiniteLossError,
+    data_fingerprint,
     make_train,
     run_training,
     seed_keys,
@@ -203,6 +204,17 @@ def test_resume_refuses_a_different_run(tmp_path, demos):
         )
     with pytest.raises(ConfigMismatchError, match="run.num_seeds"):
         run_training(_run_cfg(num_seeds=3), ALGO, demos, tmp_path, config=CONFIG, quiet=True)
+    # the same shapes and config, other demonstrations (a re-collected file at the same path)
+    other = demos.replace(rewards=demos.rewards + 1.0)
+    with pytest.raises(ConfigMismatchError, match="data_fingerprint"):
+        run_training(_run_cfg(), ALGO, other, tmp_path, config=CONFIG, quiet=True)
+    assert ckpt.latest_step(tmp_path) == 20  # nothing saved is touched
+
+
+def test_data_fingerprint_follows_contents_only(demos):
+    fp = data_fingerprint(demos)
+    assert fp == data_fingerprint(jax.tree.map(np.asarray, demos))  # host or device arrays
+    assert fp != data_fingerprint(demos.replace(rewards=jnp.asarray(demos.rewards).at[0, 0, 0].add(1)))
 
 
 def test_non_finite_loss_stops_and_keeps_last_good_checkpoint(tmp_path, demos):
