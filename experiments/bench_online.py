@@ -72,6 +72,8 @@ class BenchArgs:
     """Timed chunks (median reported) after the compiling one."""
     demo_episodes: int = 2
     """Random demonstration episodes when the task has no shipped data."""
+    implementation: Literal["auto", "xla", "pallas"] | None = None
+    """Override the preset's SGLD implementation (``SGLDConfig.implementation``)."""
     buffer_capacity: int | None = None
     """Override the preset's replay capacity (to check that a write costs O(rows), not O(capacity))."""
     out: Path | None = None
@@ -101,6 +103,15 @@ def _physics(env) -> dict | None:
             "substeps_per_env_step": int(getattr(env, "num_substeps", getattr(env.spec, "frame_skip", 0)))}
 
 
+def _resolved(cfg) -> list[str]:
+    """What "auto" becomes on this backend: [implementation, precision]."""
+    from mafis_jax.fused_langevin import resolve_implementation, resolve_precision
+
+    precision = resolve_precision(cfg.sgld.precision)
+    widths = tuple(cfg.network.critic_hidden)
+    return [resolve_implementation(cfg.sgld.implementation, widths, precision), precision]
+
+
 def _compile(fn, *example):
     """Ahead-of-time compile ``fn`` for ``example``: (compiled, seconds)."""
     t0 = time.perf_counter()
@@ -121,6 +132,48 @@ def _time(compiled, state, keys, data, n, repeats):
         jax.block_until_ready(m)
         times.append(time.perf_counter() - t0)
     return warmup_s, statistics.median(times), times, state
+
+
+def _env_only(env, num_envs: int, steps: int):
+    """``run(state, key) -> (state, total reward)``: ``steps`` vmapped steps of ``num_envs``
+    envs under uniformly random actions (auto-reset), the env's share of the online loop."""
+
+    def body(state, key):
+        keys = jax.random.split(key, num_envs)
+        state, ts = jax.vmap(env.step)(keys, state, jax.vmap(env.sample_actions)(keys))
+        return state, ts.reward.sum()
+
+    def run(state, key):
+        state, rewards = jax.lax.scan(body, state, jax.random.split(key, steps))
+        return state, rewards.sum()
+
+    return run
+
+
+def _behaviour_only(explore, num_envs: int, steps: int):
+    """``run(learner, key, obs [B, n, o], global_state [B, s]) -> actions``: the behaviour
+    policy (SGLD from the current soft-Q) of ``num_envs`` envs, ``steps`` times in a row."""
+    act = jax.vmap(explore, in_axes=(None, 0, None, 0, 0, None, None))
+
+    def run(learner, key, obs, global_state):
+        def body(total, k):
+            _, a = act(learner, jax.random.split(k, num_envs), None, obs, global_state, None, jnp.bool_(False))
+            return total + a.sum(), None
+
+        return jax.lax.scan(body, jnp.float32(0), jax.random.split(key, steps))[0]
+
+    return run
+
+
+def _time_plain(compiled, args, repeats):
+    """One warm-up call, then ``repeats`` timed calls of ``compiled(*args)``: (median s, all s)."""
+    jax.block_until_ready(compiled(*args))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), times
 
 
 def _write(out: Path, result: dict) -> None:
@@ -146,6 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     args = tyro.cli(BenchArgs, args=argv, prog="experiments/bench_online.py")
     preset = load_preset(args.task)
     cfg, _ = preset.profile(args.profile)
+    if args.implementation:
+        cfg = dataclasses.replace(cfg, sgld=dataclasses.replace(cfg.sgld, implementation=args.implementation))
     over = {k: v for k, v in (("num_envs", args.num_envs), ("buffer_capacity", args.buffer_capacity)) if v}
     online = dataclasses.replace(preset.online, **over)
     env = make(args.task, **preset.env_options)
@@ -176,7 +231,8 @@ def main(argv: list[str] | None = None) -> int:
         "online": online.to_dict(),
         "batch": {"expert": cfg.batch_size, "replay": cfg.batch_size},
         "sgld": {"num_samples": cfg.sgld.num_samples, "num_steps": cfg.sgld.num_steps,
-                 "implementation": cfg.sgld.implementation, "precision": cfg.sgld.precision},
+                 "implementation": cfg.sgld.implementation, "precision": cfg.sgld.precision,
+                 "resolved": _resolved(cfg)},
         "critic_hidden": list(cfg.network.critic_hidden),
         "mixer_hidden": list(cfg.network.mixer_hidden),
         "seeds": args.seeds,
@@ -188,13 +244,26 @@ def main(argv: list[str] | None = None) -> int:
     }
     _write(out, result)
     t0 = time.perf_counter()
-    with ThreadPoolExecutor(2) as pool:  # both compiles at once: XLA releases the GIL
+    # the two parts of an online update besides the gradient step, timed apart (seed 0)
+    env_steps = n * online.env_steps_per_update
+    # jitted: MJX's reset run eagerly dispatches op by op, which took minutes on a GPU
+    env_state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(1), online.num_envs))[0]
+    learner0 = jax.tree.map(lambda x: x[0], learner)
+    obs0, gs0 = data.obs[0, : online.num_envs], data.global_state[0, : online.num_envs]
+    explore = make_explore_step(cfg, spec)
+    with ThreadPoolExecutor(4) as pool:  # all compiles at once: XLA releases the GIL
         on_job = pool.submit(_compile, vm(program.make_chunk(n)), state, keys.train, start, data)
         off_job = pool.submit(_compile, vm(make_train_chunk(algo, n)), learner, keys.train, start, data)
+        env_job = pool.submit(_compile, jax.jit(_env_only(env, online.num_envs, env_steps)),
+                              env_state, jax.random.key(2))
+        act_job = pool.submit(_compile, jax.jit(_behaviour_only(explore, online.num_envs, env_steps)),
+                              learner0, jax.random.key(3), obs0, gs0)
         (on_fn, on_compile), (off_fn, off_compile) = on_job.result(), off_job.result()
+        (env_fn, env_compile), (act_fn, act_compile) = env_job.result(), act_job.result()
     result["compile_s"] = {"online": round(on_compile, 1), "update_only": round(off_compile, 1),
-                           "both_wall": round(time.perf_counter() - t0, 1),
-                           "note": "the two programs compiled concurrently in two threads"}
+                           "env_only": round(env_compile, 1), "behaviour_only": round(act_compile, 1),
+                           "all_wall": round(time.perf_counter() - t0, 1),
+                           "note": "the four programs compiled concurrently in four threads"}
     result["status"] = "compiled"
     _write(out, result)
 
@@ -206,6 +275,19 @@ def main(argv: list[str] | None = None) -> int:
         "what": "the offline chunk: B expert transitions per update, SGLD, the gradient step (the baseline)",
     }
     result["status"] = "update_only timed"
+    _write(out, result)
+
+    for name, fn, fn_args, what in (
+        ("env_only", env_fn, (env_state, jax.random.key(2)),
+         f"{online.env_steps_per_update} vmapped steps of {online.num_envs} envs per update, random actions"),
+        ("behaviour_only", act_fn, (learner0, jax.random.key(3), obs0, gs0),
+         f"{online.env_steps_per_update} behaviour-policy calls (SGLD from the soft-Q) of {online.num_envs} "
+         "envs per update, one seed"),
+    ):
+        part_s, part_times = _time_plain(fn, fn_args, args.repeats)
+        result[name] = {"chunk_s_median": round(part_s, 4), "chunk_s": [round(t, 4) for t in part_times],
+                        "ms_per_update": round(1000 * part_s / n, 3), "what": what}
+    result["status"] = "parts timed"
     _write(out, result)
 
     on_warm, on_s, on_times, state = _time(on_fn, state, keys.train, data, n, args.repeats)

@@ -92,8 +92,9 @@ class SGLDConfig:
     experiments/results/bench_update.json), float32 elsewhere."""
     implementation: Literal["auto", "xla", "pallas"] = "auto"
     """The K steps as a lax.scan ("xla") or one fused Pallas/Triton kernel ("pallas", GPU; keeps
-    the critic's activations on chip); "auto": pallas on GPU for bfloat16 when the widths allow
-    (powers of two >= 16), else xla."""
+    the critic's activations on chip; widths must be powers of two >= 16); "auto": xla, which
+    was the faster of the two on an H100 (16.4 vs 25.6 ms per update at the paper's Ant shapes,
+    experiments/results/bench_update.json)."""
     pallas_block_rows: int = 64
     """Pallas kernel: (state, agent, sample) rows per program (a power of two)."""
     pallas_num_warps: int = 8

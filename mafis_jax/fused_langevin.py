@@ -180,16 +180,18 @@ def resolve_precision(precision: str) -> Precision:
 
 
 def resolve_implementation(implementation: str, widths: tuple[int, ...], precision: Precision = "bfloat16") -> str:
-    """"auto" -> "pallas" on a GPU backend for bfloat16 when the widths allow it, else "xla".
+    """"auto" -> "xla" (the K steps as a ``lax.scan``); "pallas" only when asked for.
 
-    (Measured on an H100: the whole-layer kernel beats XLA in bfloat16; in fp32/tf32 its
-    256x256 weight tile does not fit in shared memory unless ``chunk`` is set.)
+    Measured side by side on one H100 (experiments/results/bench_update.json, Ant paper
+    shapes): the lax.scan in bfloat16 takes 16.4 ms per update, the best Pallas kernel that
+    compiles 25.6 ms. ``widths`` and ``precision`` are checked for "pallas" (powers of two
+    >= 16) by the kernel itself.
     """
+    del widths, precision  # kept in the signature: callers pass them for an explicit choice
     if implementation not in ("auto", "xla", "pallas"):
         raise ValueError(f"SGLD implementation must be auto|xla|pallas, got {implementation!r}")
     if implementation == "auto":
-        gpu = jax.default_backend() == "gpu"
-        return "pallas" if gpu and precision == "bfloat16" and pallas_supported(widths) else "xla"
+        return "xla"
     return implementation
 
 
