@@ -110,9 +110,7 @@ def test_expert_meets_paper(task):
 
 # Issue 5's MaMuJoCo targets: the deterministic expert over 100 evaluation episodes.
 MAMUJOCO_TARGET = {"mamujoco_ant_2x4": 5000.0, "mamujoco_halfcheetah_2x3": 7000.0, "mamujoco_walker2d_2x3": 4500.0}
-BELOW_TARGET = {  # one 280 s GPU budget (H200, 12.5M env steps) was not enough for these two
-    t: "GPU expert trained for 280 s: below the issue's target" for t in ("mamujoco_ant_2x4", "mamujoco_halfcheetah_2x3")
-}
+BELOW_TARGET: dict[str, str] = {}  # task -> reason, for a shipped expert below its target (strict xfail)
 
 
 @pytest.mark.parametrize(
