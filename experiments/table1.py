@@ -48,6 +48,18 @@ offline MAFIS runs as its comparison at equal updates):
     A="--updates 150 --seeds 5 --updates-per-chunk 50 --eval-every 50 --curve-episodes 2 --final-episodes 10 --random-episodes 10 --quiet"
     python experiments/table1.py --tasks mamujoco/halfcheetah_2x3 mamujoco/walker2d_2x3 mamujoco/ant_2x4 $A
     python experiments/online.py --tasks mamujoco/halfcheetah_2x3 mamujoco/walker2d_2x3 mamujoco/ant_2x4 $A --warmup-steps 50
+
+GPU, the paper's networks (``--profile paper``: critic 256x256, SGLD K=25 N=20, batch 1000),
+split over device commands of at most 10 minutes: each command trains until
+``--time-limit-s``, checkpoints, and packs the runs; the next one unpacks and resumes.
+Not run yet (no device time was left for it); on one H100 the update alone takes 12.8 ms per
+seed (bench_online_mamujoco_ant_2x4_gpu.json), so 5 seeds x 20k updates is roughly 25
+minutes per task and method, i.e. several commands. From the repo root, carrying ``.whl``
+and ``runs/table1/mamujoco_ant_2x4`` (the task's runs, two checkpoints each)::
+
+    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl && export PYTHONPATH=/tmp/site:$PWD || exit; nvidia-smi -L; python3 experiments/table1.py --tasks mamujoco/ant_2x4 --profile paper --updates 20000 --seeds 5 --updates-per-chunk 1000 --eval-every 2000 --curve-episodes 2 --final-episodes 10 --random-episodes 10 --time-limit-s 480 --quiet; tar czf $OUT/runs_table1.tgz runs/table1/mamujoco_ant_2x4 experiments/results experiments/checkpoints
+
+then ``tar xzf <files_at>/runs_table1.tgz`` here and call again until every row is written.
 """
 
 from __future__ import annotations
@@ -129,6 +141,10 @@ class Table1Args:
     """Where table1_offline.{json,csv,md} and table1_<task>.png go."""
     checkpoints_dir: Path = REPO / "experiments" / "checkpoints"
     """Where the seed-0 runs go (<method>_offline/<task>/)."""
+    time_limit_s: float | None = None
+    """Stop training once this many seconds have passed since the script started (after the
+    chunk that crosses it, its checkpoint written): the rows not finished are left out and a
+    rerun resumes them. For device commands with a wall-clock limit."""
     redo: bool = False
     """Recompute rows that are already in the results JSON."""
     quiet: bool = False
@@ -240,8 +256,9 @@ def make_method(method: str, preset, profile: str, spec):
     return make_algo(method, preset.profile(profile)[0], spec)
 
 
-def run_method(method, env, preset, demos, source, args: Table1Args):
-    """Train (or resume) all seeds of ``method``; returns what the rows and exports need."""
+def run_method(method, env, preset, demos, source, args: Table1Args, time_limit_s: float | None = None):
+    """Train (or resume) all seeds of ``method``; returns what the rows and exports need
+    (``finished`` False when ``time_limit_s`` stopped it early)."""
     from mafis_jax.presets import run_config
     from mafis_jax.train import run_training
     from mafis_jax.types import EnvSpec
@@ -264,13 +281,15 @@ def run_method(method, env, preset, demos, source, args: Table1Args):
     )
     drop_if_other_data(run_dir, source)
     t0 = time.time()
-    result = run_training(run_cfg, algo, demos, run_dir, config=config, env=env, quiet=args.quiet)
+    result = run_training(run_cfg, algo, demos, run_dir, config=config, env=env, quiet=args.quiet,
+                          time_limit_s=time_limit_s)
     seconds = time.time() - t0
     # The final checkpoint on final_episodes episodes per seed: run_training's own final
     # evaluation (its eval.json), per episode, so the paper's first 10 can be sliced from it.
     stats = result.final_stats
     return dict(algo=algo, run_cfg=run_cfg, run_dir=run_dir, config=ckpt.read_config(run_dir),
-                state=result.state, step=result.num_updates, stats=stats, seconds=seconds)
+                state=result.state, step=result.num_updates, stats=stats, seconds=seconds,
+                finished=result.finished)
 
 
 def drop_if_other_data(run_dir: Path, source: dict) -> None:
@@ -586,6 +605,7 @@ def main(argv: list[str] | None = None) -> int:
     from mafis_jax.presets import load_preset
 
     args = tyro.cli(Table1Args, args=argv, prog="experiments/table1.py")
+    deadline = None if args.time_limit_s is None else time.time() + args.time_limit_s
     dev = jax.devices()[0]
     device = f"{dev.device_kind} ({dev.platform})" if dev.platform != "cpu" else f"CPU ({os.cpu_count()} cores, shared)"
     json_path = args.results_dir / "table1_offline.json"
@@ -609,7 +629,15 @@ def main(argv: list[str] | None = None) -> int:
             if not args.redo and _row_done(rows, task, method, args, source):
                 print(f"[table1] {task} {method}: done (in {json_path.name}); --redo recomputes it")
                 continue
-            out = run_method(method, env, preset, demos, source, args)
+            left = None if deadline is None else deadline - time.time()
+            if left is not None and left <= 0:
+                print(f"[table1] {task} {method}: not started, --time-limit-s reached; rerun to continue")
+                continue
+            out = run_method(method, env, preset, demos, source, args, time_limit_s=left)
+            if not out["finished"]:
+                print(f"[table1] {task} {method}: stopped at update {out['step']} of {args.updates} by "
+                      f"--time-limit-s (checkpoint in {out['run_dir']}); rerun to resume")
+                continue
             new = make_rows(task, method, out, expert, rand, source, args, device)
             rows = [r for r in rows if not (r["task"] == task and r["method"] == method)] + new
             dest = export_seed0(out, task, method, args, expert, rand)

@@ -131,6 +131,9 @@ def test_mamujoco_rows_end_to_end(table1, tmp_path):
               "--updates-per-chunk", "1", "--eval-every", "1", "--curve-episodes", "1", "--final-episodes", "10",
               "--random-episodes", "2", "--results-dir", str(tmp_path / "results"),
               "--checkpoints-dir", str(tmp_path / "ck"), "--quiet"]
+    # a spent --time-limit-s trains nothing and writes no row (a rerun picks the work up)
+    assert table1.main(common + ["--runs-dir", str(tmp_path / "t1"), "--time-limit-s", "0"]) == 0
+    assert json.loads((tmp_path / "results" / "table1_offline.json").read_text()) == []
     assert table1.main(common + ["--runs-dir", str(tmp_path / "t1")]) == 0
     rows = json.loads((tmp_path / "results" / "table1_offline.json").read_text())
     assert sorted((r["method"], r["episodes"], r["seeds"], r["updates"]) for r in rows) == [
