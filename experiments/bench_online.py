@@ -5,7 +5,10 @@ Langevin samples, K = 25 steps, 5 env steps per update, batch 1000 expert + 1000
 transitions) at >= 25x the authors' loop, whose critic update alone took 105.7 ms on an
 H100 here (so their loop does at most 1 / 0.1057 = 9.46 updates/s, Python env steps not
 counted). In the same command this also times the update alone (the offline chunk, batch
-1000 expert transitions), the baseline that the env steps and the replay half add to.
+1000 expert transitions), the baseline that the env steps and the replay half add to, and
+the two other parts of an online update apart: ``env_only`` (the env steps under random
+actions) and ``behaviour_only`` (the behaviour policy's SGLD for every env).
+``--implementation xla|pallas`` overrides the sampler (run both in one command to compare).
 
 Throughput does not depend on what the demonstrations contain, so without a shipped
 ``experiments/data/<task>.h5`` it uses uniformly random demonstrations of the same shapes.
@@ -246,7 +249,8 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     # the two parts of an online update besides the gradient step, timed apart (seed 0)
     env_steps = n * online.env_steps_per_update
-    # jitted: MJX's reset run eagerly dispatches op by op, which took minutes on a GPU
+    # jitted: run eagerly, MJX's reset dispatches op by op (the suspected cause of a GPU run that
+    # stalled here, before any compile finished)
     env_state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(1), online.num_envs))[0]
     learner0 = jax.tree.map(lambda x: x[0], learner)
     obs0, gs0 = data.obs[0, : online.num_envs], data.global_state[0, : online.num_envs]
