@@ -7,7 +7,7 @@ H100 here (so their loop does at most 1 / 0.1057 = 9.46 updates/s, Python env st
 counted). In the same command this also times the update alone (the offline chunk, batch
 1000 expert transitions), the baseline that the env steps and the replay half add to, and
 the two other parts of an online update apart: ``env_only`` (the env steps under random
-actions) and ``behaviour_only`` (the behaviour policy's SGLD for every env).
+actions) and, for continuous tasks, ``behaviour_only`` (the behaviour policy's SGLD for every env).
 ``--implementation xla|pallas`` overrides the sampler (run both in one command to compare).
 
 Throughput does not depend on what the demonstrations contain, so without a shipped
@@ -260,10 +260,13 @@ def main(argv: list[str] | None = None) -> int:
         off_job = pool.submit(_compile, vm(make_train_chunk(algo, n)), learner, keys.train, start, data)
         env_job = pool.submit(_compile, jax.jit(_env_only(env, online.num_envs, env_steps)),
                               env_state, jax.random.key(2))
-        act_job = pool.submit(_compile, jax.jit(_behaviour_only(explore, online.num_envs, env_steps)),
-                              learner0, jax.random.key(3), obs0, gs0)
+        # continuous tasks only: a discrete behaviour step also needs GRU carries and masks
+        act_job = None if spec.is_discrete else pool.submit(
+            _compile, jax.jit(_behaviour_only(explore, online.num_envs, env_steps)),
+            learner0, jax.random.key(3), obs0, gs0)
         (on_fn, on_compile), (off_fn, off_compile) = on_job.result(), off_job.result()
-        (env_fn, env_compile), (act_fn, act_compile) = env_job.result(), act_job.result()
+        env_fn, env_compile = env_job.result()
+        act_fn, act_compile = act_job.result() if act_job else (None, 0.0)
     result["compile_s"] = {"online": round(on_compile, 1), "update_only": round(off_compile, 1),
                            "env_only": round(env_compile, 1), "behaviour_only": round(act_compile, 1),
                            "all_wall": round(time.perf_counter() - t0, 1),
@@ -288,6 +291,8 @@ def main(argv: list[str] | None = None) -> int:
          f"{online.env_steps_per_update} behaviour-policy calls (SGLD from the soft-Q) of {online.num_envs} "
          "envs per update, one seed"),
     ):
+        if fn is None:
+            continue
         part_s, part_times = _time_plain(fn, fn_args, args.repeats)
         result[name] = {"chunk_s_median": round(part_s, 4), "chunk_s": [round(t, 4) for t in part_times],
                         "ms_per_update": round(1000 * part_s / n, 3), "what": what}
