@@ -52,7 +52,7 @@ offline MAFIS runs as its comparison at equal updates):
 GPU, the paper's networks (``--profile paper``: critic 256x256, SGLD K=25 N=20, batch 1000),
 split over device commands of at most 10 minutes: each command trains until
 ``--time-limit-s``, checkpoints, and packs the runs; the next one unpacks and resumes.
-Not run yet (no device time was left for it); on one H100 the update alone takes 12.8 ms per
+Not yet run on a GPU. On one H100 the update alone takes 12.8 ms per
 seed (bench_online_mamujoco_ant_2x4_gpu.json), so 5 seeds x 20k updates is roughly 25
 minutes per task and method, i.e. several commands. From the repo root, carrying ``.whl``
 and ``runs/table1/mamujoco_ant_2x4`` (the task's runs, two checkpoints each)::
