@@ -9,8 +9,11 @@
 #
 # Runs go to experiments/experts/gpu/mamujoco_<task>/ by default (not to the shipped
 # experiments/experts/mamujoco_<task>/: a new run must not mix its checkpoints with theirs).
-# The shipped experts came from `bash experiments/experts/train_mamujoco.sh 280` on one H200;
-# EXPERTS_DIR=experiments/experts resumes them instead.
+# The shipped experts came from `bash experiments/experts/train_mamujoco.sh 280` on one H200,
+# then (Ant and HalfCheetah) `XLA_PYTHON_CLIENT_MEM_FRACTION=0.45 EXPERTS_DIR=experiments/experts
+# TASKS="ant_2x4 halfcheetah_2x3" ... 400` and `EXPERTS_DIR=experiments/experts
+# TASKS=halfcheetah_2x3 ... 110` on one H100 (experiments/data/README.md);
+# EXPERTS_DIR=experiments/experts resumes them.
 #
 # With OUT set, packs what comes back through a device command:
 #   $OUT/mamujoco_<task>.tar.gz   gpu/mamujoco_<task>/ (config, learner checkpoint, metrics,
