@@ -85,6 +85,9 @@ class OnlineArgs:
     warmup_steps: int | None = None
     """Override the preset's random-action warm-up (steps of every env; MaMuJoCo: 1000 =
     the first 200 updates, which a short CPU budget cannot spare)."""
+    buffer_capacity: int | None = None
+    """Override the preset's replay capacity (transitions per seed; MaMuJoCo: 200k, i.e. a
+    1000-update run keeps every rollout)."""
     eval_every: int = 250
     """Learning-curve evaluation every this many updates (``curve_episodes`` per seed)."""
     curve_episodes: int = table1.PAPER_EPISODES
@@ -134,7 +137,8 @@ def _table1_args(args: OnlineArgs, **over) -> table1.Table1Args:
 def online_settings(preset, args: OnlineArgs):
     import dataclasses
 
-    over = {k: v for k, v in (("num_envs", args.num_envs), ("warmup_steps", args.warmup_steps)) if v is not None}
+    over = {k: v for k, v in (("num_envs", args.num_envs), ("warmup_steps", args.warmup_steps),
+                              ("buffer_capacity", args.buffer_capacity)) if v is not None}
     return dataclasses.replace(preset.online, **over)
 
 
