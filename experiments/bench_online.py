@@ -110,9 +110,7 @@ def _resolved(cfg) -> list[str]:
     """What "auto" becomes on this backend: [implementation, precision]."""
     from mafis_jax.fused_langevin import resolve_implementation, resolve_precision
 
-    precision = resolve_precision(cfg.sgld.precision)
-    widths = tuple(cfg.network.critic_hidden)
-    return [resolve_implementation(cfg.sgld.implementation, widths, precision), precision]
+    return [resolve_implementation(cfg.sgld.implementation), resolve_precision(cfg.sgld.precision)]
 
 
 def _compile(fn, *example):

@@ -295,8 +295,10 @@ def run_method(method, env, preset, demos, source, args: Table1Args, time_limit_
 def drop_if_other_data(run_dir: Path, source: dict) -> None:
     """Delete ``run_dir`` if it was trained on other demonstrations than ``source`` (sha1).
 
-    The trainer's resume check compares configs, not the data, so a new dataset under the
-    same path (a re-collected expert) would otherwise resume, or skip, the old run.
+    A new dataset under the same path (a re-collected expert) must start its runs over.
+    The trainer itself refuses to resume on other data (``train.data_fingerprint``), with an
+    error; this turns that case into a fresh start, and also catches runs saved before the
+    fingerprint existed (their config records only the file's sha1).
     """
     if (run_dir / "config.json").is_file():
         old = ckpt.read_config(run_dir).get("data", {}).get("sha1")

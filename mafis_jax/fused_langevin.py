@@ -179,15 +179,13 @@ def resolve_precision(precision: str) -> Precision:
     return precision
 
 
-def resolve_implementation(implementation: str, widths: tuple[int, ...], precision: Precision = "bfloat16") -> str:
+def resolve_implementation(implementation: str) -> str:
     """"auto" -> "xla" (the K steps as a ``lax.scan``); "pallas" only when asked for.
 
     Measured side by side on one H100 (experiments/results/bench_update.json, Ant paper
     shapes): the lax.scan in bfloat16 takes 16.4 ms per update, the best Pallas kernel that
-    compiles 25.6 ms. ``widths`` and ``precision`` are checked for "pallas" (powers of two
-    >= 16) by the kernel itself.
+    compiles 25.6 ms. The kernel checks its own width requirement (``pallas_supported``).
     """
-    del widths, precision  # kept in the signature: callers pass them for an explicit choice
     if implementation not in ("auto", "xla", "pallas"):
         raise ValueError(f"SGLD implementation must be auto|xla|pallas, got {implementation!r}")
     if implementation == "auto":
@@ -348,7 +346,7 @@ def langevin_mlp(
     w = jax.lax.stop_gradient(w)
     widths = (w.act_in.shape[1], *(x.shape[1] for x in w.hidden_w))
     precision = resolve_precision(precision)
-    implementation = resolve_implementation(implementation, widths, precision)
+    implementation = resolve_implementation(implementation)
     if implementation == "xla":
         e_s, c_s = embed[:, None], weight[:, None]
         ww = w.cast(_matmul_dtype(precision))
