@@ -88,6 +88,10 @@ class OnlineArgs:
     buffer_capacity: int | None = None
     """Override the preset's replay capacity (transitions per seed; MaMuJoCo: 200k, i.e. a
     1000-update run keeps every rollout)."""
+    chi2: float | None = None
+    """Override ``MafisConfig.chi2`` of the online runs (IQ-Learn's chi^2 regularizer on
+    expert + replay rows; the presets' 0 is the paper's loss). The offline comparison keeps
+    the preset's loss."""
     eval_every: int = 250
     """Learning-curve evaluation every this many updates (``curve_episodes`` per seed)."""
     curve_episodes: int = table1.PAPER_EPISODES
@@ -145,12 +149,17 @@ def online_settings(preset, args: OnlineArgs):
 def run_online(env, preset, demos, source, args: OnlineArgs):
     """Train (or resume) all seeds online; evaluate the final checkpoint like table1.py."""
     from mafis_jax.algos.mafis import make_explore_step
-    from mafis_jax.presets import run_config
+    import dataclasses
+
+    from mafis_jax.presets import make_algo, run_config
     from mafis_jax.train import online_program, run_training
     from mafis_jax.types import EnvSpec
 
     spec = EnvSpec.from_env(env)
-    algo, algo_cfg = table1.make_method("mafis", preset, args.profile, spec)
+    mafis_cfg = preset.profile(args.profile)[0]
+    if args.chi2 is not None:
+        mafis_cfg = dataclasses.replace(mafis_cfg, chi2=args.chi2)
+    algo, algo_cfg = make_algo("mafis", mafis_cfg, spec)
     online = online_settings(preset, args)
     run_cfg = RunConfig(
         num_updates=args.updates, num_seeds=args.seeds, updates_per_chunk=args.updates_per_chunk,
@@ -360,6 +369,7 @@ def main(argv: list[str] | None = None) -> int:
                 online=o.to_dict(), throughput=tp,
                 offline_at_equal_updates=offline_by_episodes.get(row["episodes"], offline),
                 paper_online_return24=PAPER_ONLINE[task],
+                **({"chi2": args.chi2} if args.chi2 is not None else {}),
             )
             if out["already_done"] and old_seconds.get(row["episodes"]) is not None:
                 row["train_seconds"] = old_seconds[row["episodes"]]

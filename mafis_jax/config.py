@@ -159,6 +159,11 @@ class MafisConfig:
     """Continuous: Polyak rate of the target critic used by the training-time sampler."""
     discrete_execution: Literal["greedy", "sample"] = "greedy"
     """Discrete decentralized action: argmax_a Q_i, or a sample of softmax(Q_i / alpha)."""
+    chi2: float = 0.0
+    """Discrete: coefficient c of IQ-Learn's chi^2 regularizer c * E_mu[r^2], r = Q_tot -
+    gamma (1 - terminated) V(s') over the batch that estimates the value term (expert
+    offline; expert + replay online). 0 (default) is the paper's and the authors' loss;
+    IQ-Learn's online setting is 1 / (4 * 0.5) = 0.5 (``losses.chi2_penalty``)."""
 
     def __post_init__(self):
         if self.alpha <= 0:
@@ -171,6 +176,8 @@ class MafisConfig:
             raise ValueError(f"MafisConfig.lr must be > 0, got {self.lr}")
         if self.max_grad_norm is not None and self.max_grad_norm <= 0:
             raise ValueError(f"MafisConfig.max_grad_norm must be > 0 or None, got {self.max_grad_norm}")
+        if self.chi2 < 0:
+            raise ValueError(f"MafisConfig.chi2 must be >= 0, got {self.chi2}")
         if self.discrete_execution not in ("greedy", "sample"):
             raise ValueError(
                 f"MafisConfig.discrete_execution must be greedy|sample, got {self.discrete_execution!r}"

@@ -40,6 +40,7 @@ __all__ = [
     "sample_value",
     "continuous_soft_terms",
     "gradient_penalty",
+    "chi2_penalty",
     "continuous_loss",
     "masked_mean",
 ]
@@ -109,6 +110,21 @@ def soft_iq_loss(
     )
     loss = value_term - expert_term
     return loss, {"expert_term": expert_term, "value_term": value_term, "implicit_reward": reward}
+
+
+def chi2_penalty(mu: SoftTerms, gamma: jax.Array | float) -> jax.Array:
+    """E_mu[r^2] with r = Q_tot - gamma (1 - terminated) V(s') on the rows of ``mu``.
+
+    IQ-Learn's chi^2 regularizer (Garg et al. 2021, its ``regularize`` option, computed over
+    expert and policy rows alike): it keeps the implicit reward bounded where the linear
+    objective alone is not, e.g. at replay states that only ever appear as s'. Not part of
+    the paper's MAFIS loss; ``MafisConfig.chi2`` scales it (0 = off).
+
+    Returns:
+        f32[] the masked mean of r^2 over ``mu``'s rows.
+    """
+    r = mu.q_tot - gamma * (1.0 - mu.terminated.astype(jnp.float32)) * mu.v_next
+    return masked_mean(jnp.square(r), mu.mask)
 
 
 def discrete_soft_terms(

@@ -94,6 +94,26 @@ def test_discrete_loss_matches_numpy():
     assert not np.isclose(float(aux_mu["value_term"]), float(aux["value_term"]))
 
 
+def test_chi2_penalty_is_the_masked_mean_squared_implicit_reward():
+    rng = np.random.default_rng(5)
+    B, T, n, A, alpha, gamma = 3, 4, 2, 3, 0.2, 0.9
+    q = rng.normal(size=(B, T + 1, n, A)).astype(np.float32)
+    k = rng.uniform(size=(B, T + 1, n)).astype(np.float32)
+    actions = rng.integers(0, A, size=(B, T, n)).astype(np.int32)
+    terminated = np.zeros((B, T), bool)
+    terminated[1, 1] = True
+    mask = np.ones((B, T), bool)
+    mask[2, 2:] = False
+    terms = losses.discrete_soft_terms(q, k, actions, None, terminated, mask, alpha)
+    r = []
+    for b, t in np.ndindex(B, T):
+        if mask[b, t]:
+            qtot = sum(k[b, t, i] * q[b, t, i, actions[b, t, i]] for i in range(n))
+            v1 = _np_value(q[b, t + 1], k[b, t + 1], alpha, np.ones((n, A), bool))
+            r.append(qtot - gamma * (0.0 if terminated[b, t] else 1.0) * v1)
+    np.testing.assert_allclose(float(losses.chi2_penalty(terms, gamma)), np.mean(np.square(r)), rtol=1e-5)
+
+
 def test_continuous_loss_matches_numpy():
     rng = np.random.default_rng(3)
     B, N, n = 3, 4, 2

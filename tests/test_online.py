@@ -8,6 +8,7 @@ The env is envs.probe.Corridor (2 agents, goal 3, 4 steps): random play both ter
 final observation (t > 0) from the observation after an automatic reset (t = 0).
 """
 
+import dataclasses
 import json
 
 import jax
@@ -229,6 +230,16 @@ def test_value_term_is_over_the_expert_replay_mixture():
     np.testing.assert_allclose(mix["loss"], want - only_e["expert_term"], rtol=1e-5, atol=1e-7)
     with pytest.raises(ValueError, match="replay batch"):
         algo.update(jax.random.key(4), state, expert, replay.replace(obs=replay.obs[:, :2]))
+    # MafisConfig.chi2 adds c * E_mu[r^2] over the same expert + replay mixture
+    reg = make_mafis(dataclasses.replace(cfg, chi2=0.5), spec)
+    upd = jax.jit(reg.update)
+    _, with_chi2 = upd(jax.random.key(4), state, expert, replay)
+    _, chi_e = upd(jax.random.key(4), state, expert)
+    _, chi_r = upd(jax.random.key(4), state, replay)
+    np.testing.assert_allclose(with_chi2["chi2"], (chi_e["chi2"] * n_e + chi_r["chi2"] * n_r) / (n_e + n_r),
+                               rtol=1e-5)
+    np.testing.assert_allclose(with_chi2["loss"], mix["loss"] + 0.5 * with_chi2["chi2"], rtol=1e-5, atol=1e-7)
+    assert "chi2" not in mix
 
 
 def test_host_loop_resumes_online_runs_exactly_and_load_policy_opens_them(tmp_path):

@@ -180,6 +180,10 @@ def make_mafis(cfg: MafisConfig, spec: EnvSpec) -> Algo:
         terms, _, k = discrete_terms(net, norm, batch, hp.alpha, key if use_dropout else None)
         expert, mu = _split_terms(terms, num_expert)
         loss, aux = losses.soft_iq_loss(expert, mu, hp.gamma)
+        extra = {}
+        if cfg.chi2:  # static: the default (0) traces the paper's loss unchanged
+            extra["chi2"] = losses.chi2_penalty(mu, hp.gamma)
+            loss = loss + cfg.chi2 * extra["chi2"]
         metrics = {
             "expert_term": aux["expert_term"],
             "value_term": aux["value_term"],
@@ -188,6 +192,7 @@ def make_mafis(cfg: MafisConfig, spec: EnvSpec) -> Algo:
             "implicit_reward_mean": losses.masked_mean(aux["implicit_reward"], expert.mask),
             "implicit_reward_std": _masked_std(aux["implicit_reward"], expert.mask),
             "k_mean": jnp.mean(k),
+            **extra,
         }
         return loss, metrics
 
