@@ -231,25 +231,35 @@ def continuous_loss(
     grad_penalty: jax.Array | float,
     grad_penalty_margin: jax.Array | float,
     l2: jax.Array | float,
-    mu: SoftTerms | None = None,
+    num_expert: int | None = None,
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Eq. 8's surrogate loss plus the authors' regularizers.
 
-    loss = -J_hat + grad_penalty * (GP(s) + GP(s')) + l2 * (E[Q_tot^2] + E[V_j(s)^2] + E[V_j(s')^2])
+    loss = -J_hat + grad_penalty * (GP(s) + GP(s')) + l2 * (E_D[Q_tot^2] + E_mu[V_j(s)^2] + E_mu[V_j(s')^2])
     where V_j is the per-sample mixed value and GP the gradient penalty at the samples.
 
+    Rows: offline (``num_expert`` None) every row is an expert transition and mu = D. Online,
+    the first ``num_expert`` rows are the expert's and the rest replay (one concatenated
+    batch, as the authors' ``train_MAFIS`` takes it): the expert term and the Q_tot L2 use
+    the expert rows; the value term, the V L2 and both gradient penalties use every row.
+
     Args:
+        q_data: f32[B, n] Q_i(o_i, a_i) at the data's actions.
+        k, k_next: f32[B, n] k(s), k(s').
+        q_samples, q_next_samples: f32[B, N, n] Q_i at the Langevin samples of s and s'.
         grad_norms, grad_norms_next: f32[B, N, n] ||grad_a Q_i(o_i, a_ij) / alpha|| at the
             samples of s and s' (differentiable w.r.t. the parameters).
-        others: as :func:`continuous_soft_terms`.
+        terminated, mask: bool[B].
+        num_expert: how many leading rows are expert rows (static), or None.
     Returns:
-        (loss f32[], aux) with every term as f32[] and ``implicit_reward`` f32[B].
+        (loss f32[], aux) with every term as f32[] and ``implicit_reward`` f32[num_expert or B].
     """
-    terms = continuous_soft_terms(q_data, k, q_samples, k_next, q_next_samples, terminated, mask)
-    iq, aux = soft_iq_loss(terms, terms if mu is None else mu, gamma)
+    mu = continuous_soft_terms(q_data, k, q_samples, k_next, q_next_samples, terminated, mask)
+    expert = mu if num_expert is None else jax.tree.map(lambda x: x[:num_expert], mu)
+    iq, aux = soft_iq_loss(expert, mu, gamma)
     m = mask[:, None]
     l2_term = (
-        masked_mean(jnp.square(terms.q_tot), mask)
+        masked_mean(jnp.square(expert.q_tot), expert.mask)
         + masked_mean(jnp.square(sample_value(q_samples, k)), m)
         + masked_mean(jnp.square(sample_value(q_next_samples, k_next)), m)
     )

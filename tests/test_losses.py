@@ -142,6 +142,21 @@ def test_continuous_loss_matches_numpy():
     np.testing.assert_allclose(float(aux["iq_loss"]), iq, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(float(aux["l2"]), l2, rtol=1e-5)
     np.testing.assert_allclose(float(loss), expected, rtol=1e-5, atol=1e-6)
+    # online: rows 0-1 expert, row 2 replay; the value term, the V L2 and the gradient
+    # penalties over all rows, the expert term and the Q_tot L2 over the expert rows
+    every = np.ones(B, bool)
+    loss_on, aux_on = losses.continuous_loss(
+        q_data=q_data, k=k, q_samples=q_s, k_next=k_n, q_next_samples=q_n, grad_norms=gn,
+        grad_norms_next=gn_n, terminated=term, mask=every, gamma=gamma, grad_penalty=gp_c,
+        grad_penalty_margin=margin, l2=l2_c, num_expert=2,
+    )
+    iq_on = np.mean(v - gamma * cont * v_n) - np.mean((qtot - gamma * cont * v_n)[:2])
+    gp_all = lambda g: np.mean(np.maximum(g - margin, 0) ** 2)
+    l2_on = np.mean(qtot[:2] ** 2) + np.mean(vj**2) + np.mean(vj_n**2)
+    np.testing.assert_allclose(float(aux_on["iq_loss"]), iq_on, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(float(aux_on["l2"]), l2_on, rtol=1e-5)
+    np.testing.assert_allclose(float(loss_on), iq_on + gp_c * (gp_all(gn) + gp_all(gn_n)) + l2_c * l2_on,
+                               rtol=1e-5, atol=1e-6)
 
 
 @pytest.fixture(scope="module")

@@ -214,18 +214,18 @@ def make_mafis(cfg: MafisConfig, spec: EnvSpec) -> Algo:
         q_data = nets.critic_from_embed(net, e, batch.actions)
         q_s, gn = q_and_grad_norm(net, e, a_cur, hp.alpha)
         q_n, gn_next = q_and_grad_norm(net, e_next, a_next, hp.alpha)
-        mu = None
-        if num_expert is not None:  # online: V terms over the whole mixture, the rest on the expert rows
-            mu = losses.continuous_soft_terms(q_data, k, q_s, k_next, q_n, batch.terminated, batch.mask)
-            q_data, k, q_s, k_next, q_n, gn, gn_next, batch = jax.tree.map(
-                lambda x: x[:num_expert], (q_data, k, q_s, k_next, q_n, gn, gn_next, batch)
-            )
+        # online (num_expert): the value term, the V L2 and the gradient penalties over the
+        # whole expert + replay mixture, the expert term on the expert rows (losses.continuous_loss)
         loss, aux = losses.continuous_loss(
             q_data=q_data, k=k, q_samples=q_s, k_next=k_next, q_next_samples=q_n,
             grad_norms=gn, grad_norms_next=gn_next, terminated=batch.terminated, mask=batch.mask,
             gamma=hp.gamma, grad_penalty=hp.grad_penalty, grad_penalty_margin=hp.grad_penalty_margin,
-            l2=hp.l2, mu=mu,
+            l2=hp.l2, num_expert=num_expert,
         )
+        if num_expert is not None:  # the diagnostics below describe the expert rows
+            q_data, k, q_s, k_next, q_n, gn, batch = jax.tree.map(
+                lambda x: x[:num_expert], (q_data, k, q_s, k_next, q_n, gn, batch)
+            )
         m = batch.mask
         metrics = {
             "expert_term": aux["expert_term"],
