@@ -88,6 +88,9 @@ class OnlineArgs:
     buffer_capacity: int | None = None
     """Override the preset's replay capacity (transitions per seed; MaMuJoCo: 200k, i.e. a
     1000-update run keeps every rollout)."""
+    truncation: Literal["bootstrap", "terminal"] | None = None
+    """Override ``MafisConfig.truncation`` of the online runs (discrete: the time-limit step
+    bootstrapped, the presets' default, or treated as terminal)."""
     chi2: float | None = None
     """Override ``MafisConfig.chi2`` of the online runs (IQ-Learn's chi^2 regularizer on
     expert + replay rows; the presets' 0 is the paper's loss). The offline comparison keeps
@@ -157,8 +160,8 @@ def run_online(env, preset, demos, source, args: OnlineArgs):
 
     spec = EnvSpec.from_env(env)
     mafis_cfg = preset.profile(args.profile)[0]
-    if args.chi2 is not None:
-        mafis_cfg = dataclasses.replace(mafis_cfg, chi2=args.chi2)
+    over = {k: v for k, v in (("chi2", args.chi2), ("truncation", args.truncation)) if v is not None}
+    mafis_cfg = dataclasses.replace(mafis_cfg, **over)
     algo, algo_cfg = make_algo("mafis", mafis_cfg, spec)
     online = online_settings(preset, args)
     run_cfg = RunConfig(
@@ -369,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
                 online=o.to_dict(), throughput=tp,
                 offline_at_equal_updates=offline_by_episodes.get(row["episodes"], offline),
                 paper_online_return24=PAPER_ONLINE[task],
-                **({"chi2": args.chi2} if args.chi2 is not None else {}),
+                **{k: getattr(args, k) for k in ("chi2", "truncation") if getattr(args, k) is not None},
             )
             if out["already_done"] and old_seconds.get(row["episodes"]) is not None:
                 row["train_seconds"] = old_seconds[row["episodes"]]

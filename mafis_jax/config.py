@@ -159,6 +159,12 @@ class MafisConfig:
     """Continuous: Polyak rate of the target critic used by the training-time sampler."""
     discrete_execution: Literal["greedy", "sample"] = "greedy"
     """Discrete decentralized action: argmax_a Q_i, or a sample of softmax(Q_i / alpha)."""
+    truncation: Literal["bootstrap", "terminal"] = "bootstrap"
+    """Discrete: the last step of an episode cut by the time limit bootstraps through V(s_T)
+    ("bootstrap", the default: a truncation is not a termination) or enters the loss as a
+    terminal step ("terminal": V(s_T) dropped, what a wrapper that reports the time limit as
+    ``done`` gives). Offline the two differ little; online, "bootstrap" leaves V at replay
+    final states pushed up by the value term with nothing pushing back."""
     chi2: float = 0.0
     """Discrete: coefficient c of IQ-Learn's chi^2 regularizer c * E_mu[r^2], r = Q_tot -
     gamma (1 - terminated) V(s') over the batch that estimates the value term (expert
@@ -176,6 +182,8 @@ class MafisConfig:
             raise ValueError(f"MafisConfig.lr must be > 0, got {self.lr}")
         if self.max_grad_norm is not None and self.max_grad_norm <= 0:
             raise ValueError(f"MafisConfig.max_grad_norm must be > 0 or None, got {self.max_grad_norm}")
+        if self.truncation not in ("bootstrap", "terminal"):
+            raise ValueError(f"MafisConfig.truncation must be bootstrap|terminal, got {self.truncation!r}")
         if self.chi2 < 0:
             raise ValueError(f"MafisConfig.chi2 must be >= 0, got {self.chi2}")
         if self.discrete_execution not in ("greedy", "sample"):

@@ -41,6 +41,7 @@ __all__ = [
     "continuous_soft_terms",
     "gradient_penalty",
     "chi2_penalty",
+    "last_step",
     "continuous_loss",
     "masked_mean",
 ]
@@ -110,6 +111,12 @@ def soft_iq_loss(
     )
     loss = value_term - expert_term
     return loss, {"expert_term": expert_term, "value_term": value_term, "implicit_reward": reward}
+
+
+def last_step(mask: jax.Array) -> jax.Array:
+    """bool[B, T]: True at each episode's last valid step (``mask`` bool[B, T], valid steps first)."""
+    after = jnp.concatenate([mask[:, 1:], jnp.zeros_like(mask[:, :1])], axis=1)
+    return mask & ~after
 
 
 def chi2_penalty(mu: SoftTerms, gamma: jax.Array | float) -> jax.Array:

@@ -114,6 +114,12 @@ def test_chi2_penalty_is_the_masked_mean_squared_implicit_reward():
     np.testing.assert_allclose(float(losses.chi2_penalty(terms, gamma)), np.mean(np.square(r)), rtol=1e-5)
 
 
+def test_last_step_marks_each_episodes_final_valid_step():
+    mask = np.array([[1, 1, 1], [1, 1, 0], [1, 0, 0]], bool)
+    want = np.array([[0, 0, 1], [0, 1, 0], [1, 0, 0]], bool)
+    np.testing.assert_array_equal(np.asarray(losses.last_step(jnp.asarray(mask))), want)
+
+
 def test_continuous_loss_matches_numpy():
     rng = np.random.default_rng(3)
     B, N, n = 3, 4, 2

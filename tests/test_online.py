@@ -240,6 +240,15 @@ def test_value_term_is_over_the_expert_replay_mixture():
                                rtol=1e-5)
     np.testing.assert_allclose(with_chi2["loss"], mix["loss"] + 0.5 * with_chi2["chi2"], rtol=1e-5, atol=1e-7)
     assert "chi2" not in mix
+    # MafisConfig.truncation="terminal": the same update on a batch whose last steps are terminal
+    term = make_mafis(dataclasses.replace(cfg, truncation="terminal"), spec)
+    # (on the random-play batch: the expert's episodes all end at the goal, a termination)
+    _, as_terminal = jax.jit(term.update)(jax.random.key(4), state, replay)
+    ended = replay.replace(terminated=replay.terminated | (replay.mask & ~jnp.pad(replay.mask[:, 1:], ((0, 0), (0, 1)))))
+    _, by_hand = update(jax.random.key(4), state, ended)
+    np.testing.assert_allclose(as_terminal["loss"], by_hand["loss"], rtol=1e-6)
+    assert int(ended.terminated.sum()) > int(replay.terminated.sum())  # some random episodes were truncated
+    assert float(as_terminal["value_term"]) != float(only_r["value_term"])
 
 
 def test_host_loop_resumes_online_runs_exactly_and_load_policy_opens_them(tmp_path):

@@ -177,6 +177,8 @@ def make_mafis(cfg: MafisConfig, spec: EnvSpec) -> Algo:
         return terms, q, k
 
     def discrete_loss_fn(net, norm, batch: EpisodeBatch, hp: HParams, key, num_expert=None):
+        if cfg.truncation == "terminal":  # static: the default traces the loss unchanged
+            batch = batch.replace(terminated=batch.terminated | losses.last_step(batch.mask))
         terms, _, k = discrete_terms(net, norm, batch, hp.alpha, key if use_dropout else None)
         expert, mu = _split_terms(terms, num_expert)
         loss, aux = losses.soft_iq_loss(expert, mu, hp.gamma)
