@@ -49,17 +49,19 @@ offline MAFIS runs as its comparison at equal updates):
     python experiments/table1.py --tasks mamujoco/halfcheetah_2x3 mamujoco/walker2d_2x3 mamujoco/ant_2x4 $A
     python experiments/online.py --tasks mamujoco/halfcheetah_2x3 mamujoco/walker2d_2x3 mamujoco/ant_2x4 $A --warmup-steps 50
 
-GPU, the paper's networks (``--profile paper``: critic 256x256, SGLD K=25 N=20, batch 1000),
-split over device commands of at most 10 minutes: each command trains until
-``--time-limit-s``, checkpoints, and packs the runs; the next one unpacks and resumes.
-Not yet run on a GPU. On one H100 the update alone takes 12.8 ms per
-seed (bench_online_mamujoco_ant_2x4_gpu.json), so 5 seeds x 20k updates is roughly 25
-minutes per task and method, i.e. several commands. From the repo root, carrying ``.whl``
-and ``runs/table1/mamujoco_ant_2x4`` (the task's runs, two checkpoints each)::
+GPU, the paper's networks (``--profile paper``: critic 256x256, SGLD K=25 N=20, batch 1000).
+Measured on one H100 (Ant 2x4, 5 seeds, 4000 updates, chunks of 500, curve points every
+1000 updates on 2 episodes per seed): MAFIS 296 s, BC 97 s, 436 s for the whole command
+with compiles and evaluations, so one task fits one 10-minute device command. From the repo
+root, carrying ``.whl``::
 
-    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl && export PYTHONPATH=/tmp/site:$PWD || exit; nvidia-smi -L; python3 experiments/table1.py --tasks mamujoco/ant_2x4 --profile paper --updates 20000 --seeds 5 --updates-per-chunk 1000 --eval-every 2000 --curve-episodes 2 --final-episodes 10 --random-episodes 10 --time-limit-s 480 --quiet; tar czf $OUT/runs_table1.tgz runs/table1/mamujoco_ant_2x4 experiments/results experiments/checkpoints
+    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl && export PYTHONPATH=/tmp/site:$PWD || exit; nvidia-smi -L; timeout 520 python3 experiments/table1.py --tasks mamujoco/ant_2x4 --profile paper --updates 4000 --seeds 5 --updates-per-chunk 500 --eval-every 1000 --curve-episodes 2 --final-episodes 10 --random-episodes 10 --time-limit-s 430 --quiet; tar czf $OUT/res.tgz --exclude='runs/table1/*/*/checkpoints' experiments/results/table1_offline.* experiments/results/table1_mamujoco_ant_2x4.png experiments/checkpoints/mafis_offline/mamujoco_ant_2x4 experiments/checkpoints/bc_offline/mamujoco_ant_2x4 runs/table1
 
-then ``tar xzf <files_at>/runs_table1.tgz`` here and call again until every row is written.
+then ``tar xzf <files_at>/res.tgz`` here. A longer budget spans several commands: the
+time limit checkpoints the runs, which must come back too (``tar czf - runs/table1/<task> |
+split -b 15M - $OUT/runs_part_``: a 5-seed MAFIS paper-network checkpoint is about 5 x the
+3.5 MB seed-0 export, over the 16 MiB a returned file may have), be unpacked here and carried
+into the next command.
 """
 
 from __future__ import annotations
