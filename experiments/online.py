@@ -151,9 +151,9 @@ def online_settings(preset, args: OnlineArgs):
 
 def run_online(env, preset, demos, source, args: OnlineArgs):
     """Train (or resume) all seeds online; evaluate the final checkpoint like table1.py."""
-    from mafis_jax.algos.mafis import make_explore_step
     import dataclasses
 
+    from mafis_jax.algos.mafis import make_explore_step
     from mafis_jax.presets import make_algo, run_config
     from mafis_jax.train import online_program, run_training
     from mafis_jax.types import EnvSpec
