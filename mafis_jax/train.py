@@ -409,6 +409,9 @@ _RESUME_KEYS = ("algo", "env_id", "env_options", "algo_config", "spec")
 _RESUME_ALWAYS = ("mode", "online")  # absent = offline: compared even when missing on one side
 ONLINE_DIR = "online"  # run_dir/online/checkpoints/<step>: the online state beside the learner
 _RESUME_RUN_KEYS = ("num_seeds", "seed")
+# algo_config fields added after runs were saved, with the value that reproduces what a run
+# saved before the field existed did: such a run resumes when the field still has that value
+ALGO_FIELDS_ADDED = {"truncation": "bootstrap", "chi2": 0.0}
 
 
 def data_fingerprint(demos) -> str:
@@ -428,6 +431,10 @@ def data_fingerprint(demos) -> str:
 
 def _check_resumable(run_dir: Path, config: dict[str, Any]) -> None:
     saved = ckpt.read_config(run_dir)
+    algo, now = saved.get("algo_config"), config.get("algo_config")
+    if isinstance(algo, dict) and isinstance(now, dict):  # a run saved before a field existed
+        added = {k: v for k, v in ALGO_FIELDS_ADDED.items() if k in now and k not in algo}
+        saved = {**saved, "algo_config": {**algo, **added}}
     diffs = [k for k in _RESUME_KEYS if k in config and saved.get(k) != config.get(k)]
     # runs saved before the fingerprint existed carry none: nothing to compare
     if "data_fingerprint" in saved and saved["data_fingerprint"] != config.get("data_fingerprint"):

@@ -211,6 +211,16 @@ def test_resume_refuses_a_different_run(tmp_path, demos):
     assert ckpt.latest_step(tmp_path) == 20  # nothing saved is touched
 
 
+def test_runs_saved_before_a_config_field_existed_resume_at_its_old_value(tmp_path, demos):
+    old = {**CONFIG, "algo_config": {"lr": 0.1}}  # saved before MafisConfig.chi2/truncation
+    run_training(_run_cfg(num_updates=20), ALGO, demos, tmp_path, config=old, quiet=True)
+    with pytest.raises(ConfigMismatchError, match="algo_config"):
+        run_training(_run_cfg(), ALGO, demos, tmp_path, quiet=True,
+                     config={**CONFIG, "algo_config": {"lr": 0.1, "chi2": 0.5, "truncation": "bootstrap"}})
+    now = {**CONFIG, "algo_config": {"lr": 0.1, "chi2": 0.0, "truncation": "bootstrap"}}
+    assert run_training(_run_cfg(), ALGO, demos, tmp_path, config=now, quiet=True).num_updates == 40
+
+
 def test_data_fingerprint_follows_contents_only(demos):
     fp = data_fingerprint(demos)
     assert fp == data_fingerprint(jax.tree.map(np.asarray, demos))  # host or device arrays
