@@ -151,18 +151,14 @@ def online_settings(preset, args: OnlineArgs):
 
 def run_online(env, preset, demos, source, args: OnlineArgs):
     """Train (or resume) all seeds online; evaluate the final checkpoint like table1.py."""
-    import dataclasses
-
     from mafis_jax.algos.mafis import make_explore_step
-    from mafis_jax.presets import make_algo, run_config
+    from mafis_jax.presets import run_config
     from mafis_jax.train import online_program, run_training
     from mafis_jax.types import EnvSpec
 
     spec = EnvSpec.from_env(env)
-    mafis_cfg = preset.profile(args.profile)[0]
     over = {k: v for k, v in (("chi2", args.chi2), ("truncation", args.truncation)) if v is not None}
-    mafis_cfg = dataclasses.replace(mafis_cfg, **over)
-    algo, algo_cfg = make_algo("mafis", mafis_cfg, spec)
+    algo, algo_cfg = table1.make_method("mafis", preset, args.profile, spec, **over)
     online = online_settings(preset, args)
     run_cfg = RunConfig(
         num_updates=args.updates, num_seeds=args.seeds, updates_per_chunk=args.updates_per_chunk,

@@ -251,11 +251,14 @@ def random_returns(env, episodes: int, cache_dir: Path | None = None) -> tuple[f
 # ---- training and evaluation ----------------------------------------------------------------
 
 
-def make_method(method: str, preset, profile: str, spec):
-    """``(algo, algo_cfg)`` of ``method`` with the preset profile's hyper-parameters."""
+def make_method(method: str, preset, profile: str, spec, **overrides):
+    """``(algo, algo_cfg)`` of ``method`` with the preset profile's hyper-parameters, the
+    MAFIS config's fields in ``overrides`` replaced (``dataclasses.replace``)."""
+    import dataclasses
+
     from mafis_jax.presets import make_algo
 
-    return make_algo(method, preset.profile(profile)[0], spec)
+    return make_algo(method, dataclasses.replace(preset.profile(profile)[0], **overrides), spec)
 
 
 def run_method(method, env, preset, demos, source, args: Table1Args, time_limit_s: float | None = None):

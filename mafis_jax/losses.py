@@ -34,6 +34,7 @@ __all__ = [
     "factorized_soft_value",
     "mix",
     "SoftTerms",
+    "implicit_reward",
     "soft_iq_loss",
     "discrete_soft_terms",
     "discrete_loss",
@@ -95,6 +96,11 @@ class SoftTerms:
     mask: jax.Array  # bool: a real transition (not padding)
 
 
+def implicit_reward(terms: SoftTerms, gamma: jax.Array | float) -> jax.Array:
+    """r = Q_tot - gamma (1 - terminated) V(s'), per row of ``terms`` (the IQ-Learn reward)."""
+    return terms.q_tot - gamma * (1.0 - terms.terminated.astype(jnp.float32)) * terms.v_next
+
+
 def soft_iq_loss(
     expert: SoftTerms, mu: SoftTerms, gamma: jax.Array | float
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
@@ -104,7 +110,7 @@ def soft_iq_loss(
         (loss f32[], aux) with aux["expert_term"], aux["value_term"] (f32[]) and
         aux["implicit_reward"] (f32[...], r = Q_tot - gamma (1 - term) V(s') on ``expert``).
     """
-    reward = expert.q_tot - gamma * (1.0 - expert.terminated.astype(jnp.float32)) * expert.v_next
+    reward = implicit_reward(expert, gamma)
     expert_term = masked_mean(reward, expert.mask)
     value_term = masked_mean(
         mu.v - gamma * (1.0 - mu.terminated.astype(jnp.float32)) * mu.v_next, mu.mask
@@ -130,8 +136,7 @@ def chi2_penalty(mu: SoftTerms, gamma: jax.Array | float) -> jax.Array:
     Returns:
         f32[] the masked mean of r^2 over ``mu``'s rows.
     """
-    r = mu.q_tot - gamma * (1.0 - mu.terminated.astype(jnp.float32)) * mu.v_next
-    return masked_mean(jnp.square(r), mu.mask)
+    return masked_mean(jnp.square(implicit_reward(mu, gamma)), mu.mask)
 
 
 def discrete_soft_terms(
