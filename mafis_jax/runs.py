@@ -55,6 +55,9 @@ ONLINE_DIR = "online"
 ALGO_CONFIGS: dict[str, str] = {
     "mafis": "mafis_jax.config:MafisConfig",
     "bc": "mafis_jax.algos.bc:BCConfig",
+    "mifq": "mafis_jax.algos.mifq:MifqConfig",
+    "adversarial": "mafis_jax.algos.adversarial:AdversarialConfig",
+    "magail": "mafis_jax.algos.magail:MagailConfig",
     "mappo": "mafis_jax.experts.core:PPOConfig",
     "ppo": "mafis_jax.experts.core:PPOConfig",
 }

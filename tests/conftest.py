@@ -8,6 +8,14 @@ os.environ.setdefault(
     os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".jax_cache"),
 )
 
+# The suite is compile-bound (tiny shapes, hundreds of programs): LLVM's cheap optimization level
+# roughly halves XLA:CPU compile time, and the programs still run the same operations.
+_FAST_COMPILE = ("--xla_backend_optimization_level=0", "--xla_llvm_disable_expensive_passes=true")
+_flags = os.environ.get("XLA_FLAGS", "")
+os.environ["XLA_FLAGS"] = " ".join(
+    [_flags] + [f for f in _FAST_COMPILE if f.split("=")[0] not in _flags]
+).strip()
+
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
@@ -35,6 +43,13 @@ def pytest_sessionstart(session):
     reporter = session.config.pluginmanager.get_plugin("terminalreporter")
     if reporter is not None:
         reporter.write_line(line)
+
+
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto``: at most 2 workers. Every worker is a JAX process compiling on its own, and
+    the suite's time is compile time: 2 workers on 2 cores cut it by a third; more cores help
+    little and each worker holds about 1 GiB."""
+    return max(1, min(2, os.cpu_count() or 1))
 
 
 # ---- shared fixtures: MPE simple_spread and a small random demonstration set --------------

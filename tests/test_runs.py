@@ -6,7 +6,10 @@ from pathlib import Path
 import pytest
 
 from mafis_jax import checkpoint as ckpt
+from mafis_jax.algos.adversarial import AdversarialConfig
 from mafis_jax.algos.bc import BCConfig
+from mafis_jax.algos.magail import MagailConfig
+from mafis_jax.algos.mifq import MifqConfig
 from mafis_jax.config import MafisConfig, OnlineConfig, RunConfig
 from mafis_jax.experts.core import PPOConfig
 from mafis_jax.runs import (
@@ -30,8 +33,9 @@ COMMITTED = sorted(
 def test_committed_run_directories_parse_and_round_trip(run_dir):
     raw = json.loads((run_dir / "config.json").read_text())
     record = read_record(run_dir)
-    expected = {"mafis": MafisConfig, "bc": BCConfig, "mappo": PPOConfig, "ppo": PPOConfig}.get(raw["algo"], dict)
-    assert type(record.algo_config) is expected  # algorithms without a registered class stay dicts
+    expected = {"mafis": MafisConfig, "bc": BCConfig, "mappo": PPOConfig, "ppo": PPOConfig,
+                "mifq": MifqConfig, "adversarial": AdversarialConfig, "magail": MagailConfig}[raw["algo"]]
+    assert type(record.algo_config) is expected
     assert type(record.run) is (SeedRange if raw["algo"] in ("mappo", "ppo") else RunConfig)
     assert record.mode == raw.get("mode", "offline") and record.num_seeds == raw["run"]["num_seeds"]
     back = record.to_dict()
@@ -80,3 +84,20 @@ def test_bad_records_name_the_problem(tmp_path):
         RunRecord.from_dict({"algo": "mafis", "mode": "online"})
     with pytest.raises(ckpt.CheckpointError, match="not a run directory"):
         read_record(tmp_path)
+
+
+def test_baseline_configs_round_trip_through_the_record():
+    from mafis_jax.algos.adversarial import adversarial_config_from_dict
+    from mafis_jax.algos.magail import magail_config_from_dict
+    from mafis_jax.algos.mifq import mifq_config_from_dict
+
+    for algo, cfg, parse in (
+        ("mifq", MifqConfig(mixer="linear", alpha=0.25), mifq_config_from_dict),
+        ("adversarial", AdversarialConfig(actor_hidden=(8, 8)), adversarial_config_from_dict),
+        ("magail", MagailConfig(disc_hidden=(16,)), magail_config_from_dict),
+    ):
+        record = _record(algo=algo, algo_config=cfg)
+        assert RunRecord.from_dict(record.to_dict()).algo_config == cfg
+        assert parse(cfg.to_dict()) == cfg
+        with pytest.raises(ValueError, match="unknown keys"):
+            parse({**cfg.to_dict(), "no_such_field": 1})

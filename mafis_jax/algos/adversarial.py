@@ -50,7 +50,7 @@ import optax
 from mafis_jax import losses
 from mafis_jax.algos import Algo, common
 from mafis_jax.algos.mafis import concat_batches, continuous_critic_loss, make_hparams
-from mafis_jax.config import MafisConfig, config_from_dict
+from mafis_jax.config import MafisConfig, from_dict
 from mafis_jax.networks import make_networks
 from mafis_jax.types import EnvSpec, MafisParams, TrainState, TransitionBatch
 
@@ -108,15 +108,7 @@ class AdversarialConfig:
 
 def adversarial_config_from_dict(d: dict[str, Any]) -> AdversarialConfig:
     """Rebuild an :class:`AdversarialConfig` from :meth:`AdversarialConfig.to_dict` output."""
-    d = dict(d)
-    critic = config_from_dict(d.pop("critic", {}))
-    if "actor_hidden" in d:
-        d["actor_hidden"] = tuple(d["actor_hidden"])
-    known = {f.name for f in dataclasses.fields(AdversarialConfig)}
-    unknown = set(d) - known
-    if unknown:
-        raise ValueError(f"AdversarialConfig: unknown keys {sorted(unknown)}")
-    return AdversarialConfig(critic=critic, **d)
+    return from_dict(AdversarialConfig, d)
 
 
 def adversarial_config_from_mafis(cfg: MafisConfig, **overrides: Any) -> AdversarialConfig:

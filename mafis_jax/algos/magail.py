@@ -41,6 +41,7 @@ from flax import struct
 
 from mafis_jax import losses
 from mafis_jax.algos import Algo, common
+from mafis_jax.config import from_dict
 from mafis_jax.experts.core import EnvCarry, Learner, PolicyModel, PPOConfig, PPOState, make_ppo
 from mafis_jax.types import EnvSpec, NormStats
 
@@ -95,18 +96,7 @@ class MagailConfig:
 
 def magail_config_from_dict(d: dict[str, Any]) -> MagailConfig:
     """Rebuild a :class:`MagailConfig` from :meth:`MagailConfig.to_dict` output."""
-    d = dict(d)
-    ppo = dict(d.pop("ppo", {}))
-    for k in ("hidden", "action_factors"):
-        if k in ppo:
-            ppo[k] = tuple(ppo[k])
-    if "disc_hidden" in d:
-        d["disc_hidden"] = tuple(d["disc_hidden"])
-    known = {f.name for f in dataclasses.fields(MagailConfig)}
-    unknown = set(d) - known
-    if unknown:
-        raise ValueError(f"MagailConfig: unknown keys {sorted(unknown)}")
-    return MagailConfig(ppo=PPOConfig(**ppo), **d)
+    return from_dict(MagailConfig, d)
 
 
 class Discriminator(nn.Module):

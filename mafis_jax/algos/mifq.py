@@ -58,7 +58,7 @@ from flax import struct
 from mafis_jax import losses
 from mafis_jax.algos import Algo, common
 from mafis_jax.algos.mafis import concat_batches
-from mafis_jax.config import MafisConfig, NetworkConfig
+from mafis_jax.config import MafisConfig, NetworkConfig, from_dict
 from mafis_jax.networks import MonotoneHypernet, discrete_agent_act, make_networks, masked_argmax
 from mafis_jax.types import EnvSpec, EpisodeBatch, MafisParams, TrainState
 
@@ -127,16 +127,7 @@ class MifqConfig:
 
 def mifq_config_from_dict(d: dict[str, Any]) -> MifqConfig:
     """Rebuild a :class:`MifqConfig` from :meth:`MifqConfig.to_dict` output (e.g. config.json)."""
-    d = dict(d)
-    net = dict(d.pop("network", {}))
-    for k in ("critic_hidden", "mixer_hidden"):
-        if k in net:
-            net[k] = tuple(net[k])
-    known = {f.name for f in dataclasses.fields(MifqConfig)}
-    unknown = set(d) - known
-    if unknown:
-        raise ValueError(f"MifqConfig: unknown keys {sorted(unknown)}")
-    return MifqConfig(network=NetworkConfig(**net), **d)
+    return from_dict(MifqConfig, d)
 
 
 def mifq_config_from_mafis(cfg: MafisConfig, **overrides: Any) -> MifqConfig:
