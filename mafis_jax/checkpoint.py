@@ -184,7 +184,7 @@ def restore_checkpoint(run_dir: str | Path, target: Any, step: int | None = None
     manager = _manager(run_dir)
     try:
         if target is None:
-            return manager.restore(int(step))
+            return manager.restore(int(step), args=ocp.args.StandardRestore())
         abstract = _abstract_target(target)
         try:
             restored = manager.restore(int(step), args=ocp.args.StandardRestore(abstract))

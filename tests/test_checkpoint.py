@@ -47,6 +47,16 @@ def test_save_restore_roundtrip_with_typed_keys(tmp_path):
     assert int(latest.step) == 8
 
 
+def test_raw_restore_returns_the_saved_tree_quietly(tmp_path, caplog):
+    state = _state(3)
+    ckpt.save_checkpoint(tmp_path, 5, state)
+    with caplog.at_level("WARNING"):
+        raw = ckpt.restore_checkpoint(tmp_path, None)
+    assert not [r for r in caplog.records if "could not be restored" in r.getMessage()]
+    np.testing.assert_array_equal(raw["params"]["w"], state.params["w"])
+    np.testing.assert_array_equal(raw["key"], jax.random.key_data(state.key))
+
+
 def test_restore_errors_name_the_problem(tmp_path):
     with pytest.raises(ckpt.CheckpointError, match="no checkpoint"):
         ckpt.restore_checkpoint(tmp_path, _state(0))
