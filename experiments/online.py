@@ -111,16 +111,17 @@ def offline_rows_to_reuse(known: list[dict], run_dir: Path, task: str, *, update
 
 def markdown(rows: list[dict], skipped: dict[str, str]) -> str:
     lines = [
-        "# Table 1, online MAFIS vs offline MAFIS at equal updates",
+        "# Table 1, online vs offline at equal updates (MAFIS; MIFQ on the discrete tasks)",
         "",
         "Mean +- std over seeds of each seed's mean return on the final checkpoint (MPE: all 25",
-        "steps; (24) the paper's first-24-steps convention). Offline at equal updates: offline MAFIS",
-        "with the same data, networks, seeds and number of updates, evaluated the same way (same",
+        "steps; (24) the paper's first-24-steps convention). Offline at equal updates: the same method",
+        "offline with the same data, networks, seeds and number of updates, evaluated the same way (same",
         "episodes per seed, the same evaluation keys). Throughput: median per chunk after",
         "compilation, all seeds of the vmapped program together (per-seed numbers in the JSON).",
+        "The paper reports an online number for MAFIS only.",
         "",
-        "| task | episodes/seed | updates | env steps/seed | online return (24) | online norm | offline @ equal updates (24) | online >= offline | paper online (24) | env steps/s | updates/s | device |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| task | method | episodes/seed | updates | env steps/seed | online return (24) | online norm | offline @ equal updates (24) | online >= offline | paper online (24) | env steps/s | updates/s | device |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         big = not r["task"].startswith("mpe/")
@@ -130,14 +131,16 @@ def markdown(rows: list[dict], skipped: dict[str, str]) -> str:
             f" ({off['return24_mean']:.2f})" if "return24_mean" in off else "")
         ge = "-" if off is None else ("yes" if r["return_mean"] >= off["return_mean"] else "**no**")
         tp = r["throughput"]
+        method = r.get("method", "mafis")
+        paper = PAPER_TABLE1[r["task"]]["online"] if method == "mafis" else "-"
         lines.append(
-            f"| {r['task']} | {r['episodes']} | {r['updates']} | {r['env_steps_per_seed']} | {ret} | "
+            f"| {r['task']} | {method} | {r['episodes']} | {r['updates']} | {r['env_steps_per_seed']} | {ret} | "
             f"{r['normalized_mean']:.2f} +- {r['normalized_std']:.2f} | {off_s} | {ge} | "
-            f"{PAPER_TABLE1[r['task']]['online']} | {tp['env_steps_per_second_all_seeds']} | "
+            f"{paper} | {tp['env_steps_per_second_all_seeds']} | "
             f"{tp['updates_per_second_all_seeds']} | {r['device']} |"
         )
     for task, reason in skipped.items():
-        lines.append(f"| {task} | skipped: {reason} | | | | | | | | | | |")
+        lines.append(f"| {task} | | skipped: {reason} | | | | | | | | | | |")
     lines += ["", "Curves: `table1_online_<task>.png`. Seed-0 runs: `experiments/checkpoints/mafis_online/<task>/`.", ""]
     return "\n".join(lines)
 

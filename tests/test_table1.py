@@ -163,3 +163,17 @@ def test_a_run_on_other_data_starts_over(tmp_path, capsys):
     assert restart_if_other_data(run, {"sha1": "new"})
     assert not run.exists() and "trained on other data (old)" in capsys.readouterr().out
     assert not restart_if_other_data(run, {"sha1": "new"})  # nothing there: nothing to do
+
+
+def test_online_table_names_the_method_and_the_paper_number_only_for_mafis():
+    tp = {"env_steps_per_second_all_seeds": 100.0, "updates_per_second_all_seeds": 20.0}
+    base = dict(task="mpe/simple_spread", episodes=10, updates=3000, env_steps_per_seed=15000,
+                return_mean=-20.0, return_std=1.0, return24_mean=-19.0, normalized_mean=0.4,
+                normalized_std=0.1, throughput=tp, device="cpu",
+                offline_at_equal_updates={"return_mean": -21.0, "return_std": 1.0, "return24_mean": -20.0})
+    md = online.markdown([{**base, "method": "mafis"}, {**base, "method": "mifq", "return_mean": -60.0}], {})
+    lines = md.splitlines()
+    assert "| task | method |" in md
+    mafis = next(x for x in lines if x.startswith("| mpe/simple_spread | mafis |"))
+    mifq = next(x for x in lines if x.startswith("| mpe/simple_spread | mifq |"))
+    assert "| yes | -17.84 |" in mafis and "| **no** | - |" in mifq
