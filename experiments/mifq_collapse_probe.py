@@ -11,6 +11,7 @@ expert, the implicit reward's correlation with the env reward) in
 ``experiments/results/mifq_collapse_probe_<task>.json``.
 
     python experiments/mifq_collapse_probe.py --task mpe/simple_spread
+    python experiments/mifq_collapse_probe.py --task mpe/simple_spread --run runs/online/mpe_simple_spread/mifq_online
 """
 
 from __future__ import annotations
@@ -34,6 +35,9 @@ class ProbeArgs:
     """The MPE task whose table1.py MIFQ run is read."""
     runs_dir: Path = REPO / "runs" / "table1"
     """experiments/table1.py's runs directory."""
+    run: Path | None = None
+    """Read this MIFQ run directory instead (e.g. ``runs/online/<task>/mifq_online`` of
+    ``experiments/online.py --method mifq``); the JSON name then ends in ``_<its name>``."""
     results_dir: Path = REPO / "experiments" / "results"
     """Where the JSON goes."""
 
@@ -52,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     from mafis_jax.types import EnvSpec
 
     args = tyro.cli(ProbeArgs, args=argv, prog="experiments/mifq_collapse_probe.py")
-    run = args.runs_dir / task_name(args.task) / "mifq_offline"
+    run = args.run or args.runs_dir / task_name(args.task) / "mifq_offline"
     config = ckpt.read_config(run)
     env = make(args.task)
     spec = EnvSpec.from_env(env)
@@ -72,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
            "device": f"{dev.device_kind} ({dev.platform})" if dev.platform != "cpu" else f"CPU ({os.cpu_count()} cores)",
            "at_init": init, "trained": trained,
            "chance_agreement": 1.0 / spec.num_actions}
-    path = args.results_dir / f"mifq_collapse_probe_{task_name(args.task)}.json"
+    suffix = "" if args.run is None else f"_{run.name}"
+    path = args.results_dir / f"mifq_collapse_probe_{task_name(args.task)}{suffix}.json"
     path.write_text(json.dumps(out, indent=1) + "\n")
     print(f"init: {init}\ntrained: {trained}\n-> {path}")
     return 0
