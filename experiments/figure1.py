@@ -17,7 +17,6 @@ not the paper's result); the paper's curves need ``--profile paper`` and a GPU b
 from __future__ import annotations
 
 import json
-import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,15 +60,14 @@ class Figure1Args:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import jax
     import tyro
 
     from mafis_jax.config import RunConfig
     from mafis_jax.curves import curve_summary, plot_curves, read_curve, train_online
+    from mafis_jax.hardware import device_name
 
     args = tyro.cli(Figure1Args, args=argv, prog="experiments/figure1.py")
-    dev = jax.devices()[0]
-    device = f"{dev.device_kind} ({dev.platform})" if dev.platform != "cpu" else f"CPU ({os.cpu_count()} cores, shared)"
+    device = device_name()
     online = {k: v for k, v in (("num_envs", args.num_envs), ("warmup_steps", args.warmup_steps)) if v is not None}
     run_cfg = RunConfig(num_updates=args.updates, num_seeds=args.seeds, updates_per_chunk=min(args.eval_every, args.updates),
                         eval_every=args.eval_every, eval_episodes=args.curve_episodes,

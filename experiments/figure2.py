@@ -22,7 +22,6 @@ Every curve point is the mean over seeds of ``curve_episodes`` evaluation episod
 from __future__ import annotations
 
 import json
-import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -73,16 +72,15 @@ def bc_offline(results_dir: Path, task: str) -> float | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import jax
     import tyro
 
     from mafis_jax import checkpoint as ckpt
     from mafis_jax.config import RunConfig
     from mafis_jax.curves import curve_summary, plot_curves, read_curve, train_online
+    from mafis_jax.hardware import device_name
 
     args = tyro.cli(Figure2Args, args=argv, prog="experiments/figure2.py")
-    dev = jax.devices()[0]
-    device = f"{dev.device_kind} ({dev.platform})" if dev.platform != "cpu" else f"CPU ({os.cpu_count()} cores, shared)"
+    device = device_name()
     per_iter = args.magail_envs * args.magail_steps
     for task in args.tasks:
         name = task.replace("/", "_")
