@@ -140,7 +140,7 @@ def markdown(rows: list[dict], skipped: dict[str, str]) -> str:
             f"{tp['updates_per_second_all_seeds']} | {r['device']} |"
         )
     for task, reason in skipped.items():
-        lines.append(f"| {task} | | skipped: {reason} | | | | | | | | | | |")
+        lines.append(f"| {task} | skipped: {reason} |" + " |" * 11)
     lines += ["", "Curves: `table1_online_<task>.png`. Seed-0 runs: `experiments/checkpoints/mafis_online/<task>/`.", ""]
     return "\n".join(lines)
 
