@@ -17,7 +17,6 @@ expert, the implicit reward's correlation with the env reward) in
 from __future__ import annotations
 
 import json
-import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,6 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     from mafis_jax.algos.common import abstract_demos
     from mafis_jax.algos.mifq import make_mifq, mifq_config_from_dict
     from mafis_jax.data import load_demonstrations_with_meta
+    from mafis_jax.hardware import device_name
     from mafis_jax.presets import DATA_DIR, task_name
     from mafis_jax.types import EnvSpec
 
@@ -71,9 +71,8 @@ def main(argv: list[str] | None = None) -> int:
         state = ckpt.restore_params_for_policy(run, target, seed=seed, step=None)
         trained.append({"seed": seed, "step": int(state.step), **as_dict(diag(state, demos))})
     init = as_dict(diag(algo.init(jax.random.key(0), demos), demos))
-    dev = jax.devices()[0]
     out = {"task": args.task, "run": str(run.relative_to(REPO) if run.is_relative_to(REPO) else run),
-           "device": f"{dev.device_kind} ({dev.platform})" if dev.platform != "cpu" else f"CPU ({os.cpu_count()} cores)",
+           "device": device_name(),
            "at_init": init, "trained": trained,
            "chance_agreement": 1.0 / spec.num_actions}
     suffix = "" if args.run is None else f"_{run.name}"

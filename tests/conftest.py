@@ -47,7 +47,7 @@ def pytest_sessionstart(session):
 
 def pytest_xdist_auto_num_workers(config):
     """``-n auto``: at most 2 workers. Every worker is a JAX process compiling on its own, and
-    the suite's time is compile time: 2 workers on 2 cores cut it by a third; more cores help
+    the suite's time is compile time: 2 workers on 2 cores cut it by about a quarter; more help
     little and each worker holds about 1 GiB."""
     return max(1, min(2, os.cpu_count() or 1))
 
