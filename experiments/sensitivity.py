@@ -1,8 +1,8 @@
 """MAFIS's sensitivity to its sampler's settings (the paper's Section 5.2 and Appendix D), offline.
 
 One command per figure, each a :func:`mafis_jax.sweep.run_sweep` over one field x 5 seeds at
-the Table 1 budget (the task's "paper" profile: 3e6 offline updates, 5 seeds, 10 final
-evaluation episodes per seed), written to
+the Table 1 budget (the task's "paper" profile: 4000 offline updates on MaMuJoCo, 5 seeds,
+10 final evaluation episodes per seed), written to
 ``experiments/results/sensitivity_<param>_<task>.{json,png}`` with the budget on the plot:
 
 * ``fig3``: N (samples per state and agent) in {1, 5, 10, 20, 30} on MaMuJoCo Ant 2x4 (the

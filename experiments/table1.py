@@ -139,34 +139,45 @@ def ablations(results_dir: Path) -> str:
     return "\n".join(lines)
 
 
-def _ret(r: dict | None, big: bool) -> str:
+def _ret(r: dict | None, big: bool, mpe: bool) -> str:
     if r is None:
         return "-"
     s = f"{_fmt(r['return_mean'], big)} +- {_fmt(r['return_std'], big)}"
-    return s + ("" if big else f" ({r['return24_mean']:.2f})")
+    return s + (f" ({r['return24_mean']:.2f})" if mpe else "")
 
 
 def _nrm(r: dict | None) -> str:
     return "-" if r is None else f"{r['normalized_mean']:.2f} +- {r['normalized_std']:.2f}"
 
 
+def _better(mafis: dict | None, other: dict | None) -> str:
+    if mafis is None or other is None:
+        return "-"
+    return "yes" if mafis["normalized_mean"] > other["normalized_mean"] else "**no**"
+
+
+def _paper(x: float | None) -> str:
+    return "-" if x is None else str(x)
+
+
 def markdown(rows: list[dict], skipped: dict[str, str]) -> str:
-    """The Markdown table: per task, expert/random, BC and MAFIS (paper protocol and ours)."""
+    """The Markdown table: per task, expert/random, BC, MIFQ and MAFIS, beside the paper's."""
     lines = [
-        "# Table 1, offline: MAFIS vs behavioural cloning",
+        "# Table 1, offline: MAFIS vs behavioural cloning and MIFQ",
         "",
         "Mean over seeds +- std over seeds of each seed's mean return on the final checkpoint.",
         "MPE: `return` sums all 25 steps (ours), `(24)` the first 24 steps (the paper's",
         "convention). `norm` = (R - R_random) / (R_expert - R_random) on 25-step returns, R_expert",
         "the demonstrations' mean return, R_random uniform random actions (measured).",
-        "Paper columns: Table 1 (24-step returns for MPE; a different expert and 3e6 updates).",
+        "Paper columns: Table 1 (24-step returns for MPE; a different expert; \"3e6 steps\", which",
+        "the authors' discrete loop counts as 32 x 26 per MPE update: 3606 updates).",
         "",
     ]
     key = lambda r: (r["updates"], r["seeds"], r["profile"], r["device"])  # noqa: E731
     for updates, seeds, profile, device in sorted({key(r) for r in rows}):
         tasks = ", ".join(sorted({r["task"].split("/")[1] for r in rows if key(r) == (updates, seeds, profile, device)}))
         lines.append(
-            f"Budget: {updates} updates per seed (paper: 3e6), {seeds} seeds vmapped, "
+            f"Budget: {updates} updates per seed, {seeds} seeds vmapped, "
             f"`{profile}` preset networks, on {device} ({tasks})."
         )
     nets = sorted({(r["task"].split("/")[0], r["method"], r["networks"]) for r in rows if r.get("networks")})
@@ -176,36 +187,39 @@ def markdown(rows: list[dict], skipped: dict[str, str]) -> str:
         lines += [f"- {fam} {method.upper()}: {s}" for fam, method, s in nets]
     lines += [
         "",
-        "| task | data | episodes/seed | expert (24) | random | BC return (24) | BC norm | MAFIS return (24) | MAFIS norm | MAFIS > BC | gap to expert (24): ours / paper | paper expert / BC / MAFIS |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| task | data | episodes/seed | expert (24) | random | BC return (24) | BC norm | MIFQ return (24) | MIFQ norm "
+        "| MAFIS return (24) | MAFIS norm | MAFIS > BC | MAFIS > MIFQ | gap to expert (24): ours / paper "
+        "| paper expert / BC / MIFQ / MAFIS |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     by = {(r["task"], r["method"], r["episodes"]): r for r in rows}
     for task in TASKS:
         for episodes in sorted({k[2] for k in by if k[0] == task}):
-            bc, mf = by.get((task, "bc", episodes)), by.get((task, "mafis", episodes))
-            any_row = bc or mf
-            big = not task.startswith("mpe/")
-            expert = _fmt(any_row["expert_return"], big) + ("" if big else f" ({any_row['expert_return24']:.2f})")
-            better = "-" if bc is None or mf is None else (
-                "yes" if mf["normalized_mean"] > bc["normalized_mean"] else "**no**")
+            bc, mf, mq = (by.get((task, m, episodes)) for m in ("bc", "mafis", "mifq"))
+            any_row = bc or mf or mq
+            mpe = task.startswith("mpe/")
+            big = task.startswith(("mamujoco/", "goldminer/"))
+            expert = _fmt(any_row["expert_return"], big) + (f" ({any_row['expert_return24']:.2f})" if mpe else "")
             p = PAPER_TABLE1[task]
             if mf is None:
                 gap = "-"
-            elif not big:
+            elif mpe:
                 gap = f"{mf['expert_return24'] - mf['return24_mean']:.2f} / {p['expert'] - p['mafis']:.2f}"
             else:
                 gap = f"ratio {mf['return_mean'] / mf['expert_return']:.2f} / {p['mafis'] / p['expert']:.2f}"
             lines.append(
                 f"| {task} | {any_row['data']['kind']} | {episodes} | {expert} | "
-                f"{_fmt(any_row['random_return'], big)} | {_ret(bc, big)} | {_nrm(bc)} | {_ret(mf, big)} | "
-                f"{_nrm(mf)} | {better} | {gap} | {p['expert']} / {p['bc']} / {p['mafis']} |"
+                f"{_fmt(any_row['random_return'], big)} | {_ret(bc, big, mpe)} | {_nrm(bc)} | {_ret(mq, big, mpe)} | "
+                f"{_nrm(mq)} | {_ret(mf, big, mpe)} | {_nrm(mf)} | {_better(mf, bc)} | {_better(mf, mq)} | {gap} | "
+                f"{p['expert']} / {p['bc']} / {_paper(p['mifq'])} / {p['mafis']} |"
             )
     for task, reason in skipped.items():
-        lines.append(f"| {task} | skipped: {reason} | | | | | | | | | | |")
+        lines.append(f"| {task} | skipped: {reason} |" + " |" * 13)
     lines += [
         "",
+        "MIFQ: discrete actions only (as in the paper), so no MaMuJoCo rows.",
         "Gap to the expert: expert minus MAFIS on 24-step returns for MPE (target: at most the",
-        "paper's); MaMuJoCo: MAFIS / expert return ratio (target: at least the paper's).",
+        "paper's); elsewhere the MAFIS / expert return ratio (target: at least the paper's).",
         "Learning curves: `table1_<task>.png`. Seed-0 runs: `experiments/checkpoints/<method>_offline/<task>/`.",
         "",
     ]

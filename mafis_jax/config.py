@@ -292,7 +292,7 @@ class RunConfig:
     """The run around an algorithm: update budget, seeds, chunking, evaluation, checkpoints."""
 
     num_updates: int = 3_000_000
-    """Total gradient updates per seed (the paper: 3e6 offline)."""
+    """Total gradient updates per seed (a preset sets its own: :func:`mafis_jax.presets.paper_protocol`)."""
     num_seeds: int = 1
     """Seeds trained together in one vmapped program (the paper: 5)."""
     seed: int = 0

@@ -37,7 +37,10 @@ __all__ = [
     "Preset",
     "ExpertPreset",
     "paper_protocol",
-    "mpe_preset",
+    "authors_offline_updates",
+    "AUTHORS_ALPHA",
+    "CONTINUOUS_OFFLINE_UPDATES",
+    "discrete_preset",
     "mamujoco_preset",
     "task_name",
     "load_preset",
@@ -70,8 +73,8 @@ def task_name(env_id: str) -> str:
 class Preset:
     """One task's imitation settings: the paper's hyper-parameters and two run budgets.
 
-    ``paper`` is the paper's protocol (Table 1: 3e6 offline updates, 5 seeds, 10 final
-    evaluation episodes); ``quick`` is a budget that finishes on 2 CPU cores in minutes
+    ``paper`` is the paper's protocol (Table 1: 5 seeds, 10 final evaluation episodes, the
+    authors' offline budget where their code gives one, :func:`paper_protocol`); ``quick`` is a budget that finishes on 2 CPU cores in minutes
     (``mafis train``'s default), possibly with smaller networks (``quick_algo``).
     """
 
@@ -101,32 +104,69 @@ class Preset:
         raise ValueError(f"unknown profile {name!r}; known: quick, paper")
 
 
-def paper_protocol() -> RunConfig:
-    """Table 1's run protocol: 3e6 offline updates, 5 seeds, 10 final evaluation episodes."""
+AUTHORS_OFFLINE_T_ENV = 3_000_000
+"""The paper's discrete offline budget, "3e6 steps": in the authors' loop a counter ``t_env``
+that grows by ``batch_size * max_t_filled`` per update (``mafis_discrete/src/run.py`` 229-238),
+not a number of updates."""
+
+CONTINUOUS_OFFLINE_UPDATES = 4000
+"""Our continuous offline budget. The authors' repository has no continuous offline loop, so
+the paper's budget cannot be read from it; 4000 updates is the budget of our Table 1 MaMuJoCo
+rows and of the side-by-side runs with the authors' critic."""
+
+
+def authors_offline_updates(episode_length: int, batch_size: int = 32) -> int:
+    """Updates the authors' discrete offline loop makes for 3e6 ``t_env``.
+
+    Each update adds ``batch_size * max_t_filled`` to ``t_env``, with ``max_t_filled`` the
+    longest episode of the batch plus its final step (``episode_length + 1`` when an episode
+    runs to the limit). Exact for MPE (every episode lasts 25 steps: 3e6 / (32 x 26) = 3606);
+    a lower bound where episodes end early (SMACv2 battles, Gold Miner eliminations).
+    """
+    return round(AUTHORS_OFFLINE_T_ENV / (batch_size * (episode_length + 1)))
+
+
+def paper_protocol(num_updates: int) -> RunConfig:
+    """Table 1's run protocol at ``num_updates`` per seed: 5 seeds, 10 final evaluation episodes,
+    a learning-curve point every eighth of the run."""
     return RunConfig(
-        num_updates=3_000_000,
+        num_updates=num_updates,
         num_seeds=5,
-        updates_per_chunk=10_000,
-        eval_every=100_000,
+        updates_per_chunk=max(num_updates // 8, 1),
+        eval_every=max(num_updates // 8, 1),
         eval_episodes=10,
         final_eval_episodes=10,
     )
 
 
-def mpe_preset(env_id: str) -> Preset:
-    """The preset of a discrete MPE task.
+AUTHORS_ALPHA = {
+    "smacv2/protoss_5_vs_5": 0.5,
+    "smacv2/zerg_5_vs_5": 0.5,
+    "smacv2/zerg_10_vs_11": 0.5,
+}
+"""Discrete tasks whose alpha differs from 0.2 in the authors' launch script
+(``mafis_discrete/runalgo.sh`` 2-7: protoss_5_vs_5, zerg_5_vs_5 and zerg_10_vs_11 use 0.5;
+every other SMACv2, MPE and Gold Miner line uses 0.2)."""
+
+
+def discrete_preset(env_id: str) -> Preset:
+    """The preset of a discrete task (MPE, SMACv2, Gold Miner).
 
     Discrete MAFIS: GRU agents (hidden 64), mixer embed 256 with dropout 0.5, batch 32 whole
-    episodes, alpha 0.2, lr 5e-4, gamma 0.99; 100 expert episodes; Table 1's protocol.
+    episodes, alpha 0.2 (0.5 where :data:`AUTHORS_ALPHA` says), lr 5e-4, gamma 0.99; 100
+    expert episodes. ``paper`` runs the updates the authors' loop makes for the paper's "3e6
+    steps" (:func:`authors_offline_updates` of the task's episode limit: 3606 on MPE).
     ``quick`` is `mafis train`'s CPU default: the same objective with a 64x64 mixer and 3000
     updates.
     """
+    alpha = AUTHORS_ALPHA.get(env_id, 0.2)
+    episode_length = envs.make(env_id).episode_length
     return Preset(
         env_id=env_id,
-        algo=MafisConfig.paper_defaults(discrete=True),
-        paper=paper_protocol(),
+        algo=MafisConfig.paper_defaults(discrete=True, alpha=alpha),
+        paper=paper_protocol(authors_offline_updates(episode_length)),
         quick_algo=MafisConfig.paper_defaults(
-            discrete=True, network=NetworkConfig(gru_hidden=64, mixer_hidden=(64, 64))
+            discrete=True, alpha=alpha, network=NetworkConfig(gru_hidden=64, mixer_hidden=(64, 64))
         ),
         quick=RunConfig(
             num_updates=3000,
@@ -156,7 +196,7 @@ def mamujoco_preset(env_id: str) -> Preset:
         env_id=env_id,
         env_options={"obs_mode": "global"},
         algo=MafisConfig.paper_defaults(discrete=False),
-        paper=paper_protocol(),
+        paper=paper_protocol(CONTINUOUS_OFFLINE_UPDATES),
         quick_algo=MafisConfig.paper_defaults(
             discrete=False,
             batch_size=256,
@@ -178,7 +218,12 @@ def mamujoco_preset(env_id: str) -> Preset:
     )
 
 
-FAMILY_PRESETS = {"mpe/": mpe_preset, "mamujoco/": mamujoco_preset}
+FAMILY_PRESETS = {
+    "mpe/": discrete_preset,
+    "smacv2/": discrete_preset,
+    "goldminer/": discrete_preset,
+    "mamujoco/": mamujoco_preset,
+}
 """Env-id prefix -> the preset factory of that task family."""
 
 

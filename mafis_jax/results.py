@@ -38,14 +38,25 @@ PAPER_EPISODES = 10
 """Table 1's protocol: 10 evaluation episodes per seed."""
 
 PAPER_TABLE1 = {
-    "mpe/simple_spread": {"expert": -11.44, "bc": -20.27, "mafis": -18.77, "online": -17.84},
-    "mpe/simple_reference": {"expert": -12.98, "bc": -30.82, "mafis": -17.80, "online": -15.87},
-    "mpe/simple_speaker_listener": {"expert": -8.50, "bc": -21.92, "mafis": -13.49, "online": -11.60},
-    "mamujoco/ant_2x4": {"expert": 5687.83, "bc": 1547.32, "mafis": 3694.13, "online": 3790.63},
-    "mamujoco/halfcheetah_2x3": {"expert": 9187.68, "bc": 2333.69, "mafis": 2446.51, "online": 3114.38},
-    "mamujoco/walker2d_2x3": {"expert": 6481.51, "bc": 1743.18, "mafis": 3679.56, "online": 3685.90},
+    "mpe/simple_spread": {"expert": -11.44, "bc": -20.27, "mifq": -39.95, "mafis": -18.77, "online": -17.84},
+    "mpe/simple_reference": {"expert": -12.98, "bc": -30.82, "mifq": -18.74, "mafis": -17.80, "online": -15.87},
+    "mpe/simple_speaker_listener": {"expert": -8.50, "bc": -21.92, "mifq": -29.40, "mafis": -13.49, "online": -11.60},
+    "mamujoco/ant_2x4": {"expert": 5687.83, "bc": 1547.32, "mifq": None, "mafis": 3694.13, "online": 3790.63},
+    "mamujoco/halfcheetah_2x3": {"expert": 9187.68, "bc": 2333.69, "mifq": None, "mafis": 2446.51, "online": 3114.38},
+    "mamujoco/walker2d_2x3": {"expert": 6481.51, "bc": 1743.18, "mifq": None, "mafis": 3679.56, "online": 3685.90},
+    "smacv2/terran_5_vs_5": {"expert": 17.55, "bc": 7.64, "mifq": None, "mafis": 18.35, "online": None},
+    "smacv2/protoss_5_vs_5": {"expert": 20.08, "bc": 10.51, "mifq": None, "mafis": 15.11, "online": None},
+    "smacv2/zerg_5_vs_5": {"expert": 18.62, "bc": 7.1, "mifq": None, "mafis": 13.28, "online": None},
+    "smacv2/terran_10_vs_11": {"expert": 18.05, "bc": 5.21, "mifq": None, "mafis": 16.27, "online": None},
+    "smacv2/protoss_10_vs_11": {"expert": 16.1, "bc": 8.16, "mifq": None, "mafis": 13.21, "online": None},
+    "smacv2/zerg_10_vs_11": {"expert": 19.53, "bc": 5.54, "mifq": None, "mafis": 16.08, "online": None},
+    "goldminer/easy": {"expert": 4810, "bc": 2396, "mifq": None, "mafis": 4004, "online": None},
+    "goldminer/medium": {"expert": 4815, "bc": 2295, "mifq": None, "mafis": 3979, "online": None},
+    "goldminer/hard": {"expert": 4692, "bc": 2309, "mifq": None, "mafis": 3851, "online": None},
 }
-"""The paper's Table 1 returns (MPE: 24-step returns): expert, BC, MAFIS offline and online."""
+"""The paper's Table 1 returns (MPE: 24-step returns): expert, BC, MIFQ, MAFIS offline and
+online. None: a number this table does not carry (no MIFQ on continuous actions; the SMACv2
+and Gold Miner MIFQ and online columns are not transcribed here)."""
 
 
 def algo_summary(algo_config: dict, continuous: bool) -> str:

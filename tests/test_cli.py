@@ -176,14 +176,15 @@ def test_diverging_run_stops_and_keeps_the_last_good_checkpoint(tmp_path, spread
 
 def test_presets_cover_the_six_tasks():
     from envs import registered
-    from mafis_jax.presets import load_preset
+    from mafis_jax.presets import CONTINUOUS_OFFLINE_UPDATES, load_preset
 
     for env_id in [i for i in registered() if i.startswith(("mpe/", "mamujoco/"))]:
         preset = load_preset(env_id)
         assert preset.env_id == env_id
         algo, run = preset.profile("paper")
-        assert run.num_updates == 3_000_000 and run.num_seeds == 5 and run.final_eval_episodes == 10
-        discrete = env_id.startswith("mpe/")
+        discrete = not env_id.startswith("mamujoco/")
+        assert run.num_seeds == 5 and run.final_eval_episodes == 10
+        assert run.num_updates == (3606 if discrete else CONTINUOUS_OFFLINE_UPDATES)
         assert algo.batch_size == (32 if discrete else 1000)
         assert algo.alpha == (0.2 if discrete else 0.5)
         assert preset.num_demo_episodes == (100 if discrete else 20)

@@ -11,7 +11,9 @@ def test_preset_holds_the_papers_values(env_id):
     preset = presets.load_preset(env_id)
     discrete = env_id.startswith("mpe/")
     algo, paper = preset.profile("paper")
-    assert (paper.num_updates, paper.num_seeds, paper.final_eval_episodes) == (3_000_000, 5, 10)
+    # discrete: the authors' loop counts 3e6 "steps" as 32 x 26 per MPE update
+    assert (paper.num_updates, paper.num_seeds, paper.final_eval_episodes) == (
+        (3606 if discrete else 4000), 5, 10)
     assert (algo.alpha, algo.batch_size, algo.lr, algo.gamma) == (
         (0.2, 32, 5e-4, 0.99) if discrete else (0.5, 1000, 5e-4, 0.99)
     )
@@ -54,3 +56,19 @@ def test_expert_presets_cover_every_task_with_an_expert_trainer():
 def test_make_algo_unknown_method():
     with pytest.raises(ValueError, match="unknown method 'gail'"):
         presets.make_algo("gail", None, None)
+
+
+def test_authors_offline_budget_counts_their_t_env():
+    """run.py adds batch_size * (longest episode + 1) to t_env per update: 3e6 of it is 3606 MPE
+    updates of 32 x 26, and fewer for longer episode limits."""
+    assert presets.authors_offline_updates(25) == 3606
+    assert presets.authors_offline_updates(100) == round(3e6 / (32 * 101))
+    assert presets.authors_offline_updates(25, batch_size=16) == 2 * 3606
+
+
+@pytest.mark.parametrize("env_id,alpha", [("smacv2/protoss_5_vs_5", 0.5), ("smacv2/terran_5_vs_5", 0.2),
+                                          ("smacv2/zerg_10_vs_11", 0.5), ("goldminer/hard", 0.2)])
+def test_discrete_presets_take_the_launch_scripts_alpha(env_id, alpha):
+    preset = presets.load_preset(env_id)
+    assert preset.algo.alpha == alpha and preset.profile("quick")[0].alpha == alpha
+    assert preset.algo.batch_size == 32 and preset.num_demo_episodes == 100

@@ -85,8 +85,9 @@ def test_paper_protocol_only_gives_one_row():
     assert "return24_mean" not in rows[0] and "SGLD K=10 N=8" in rows[0]["networks"]
     assert row_done(rows, "mamujoco/ant_2x4", "mafis", args, {"sha1": "x"})
     md = table1.markdown(rows, {})
-    assert "| mamujoco/ant_2x4 | expert | 10 | 500 | 0 | - | - | 200 +- 100 |" in md
+    assert "| mamujoco/ant_2x4 | expert | 10 | 500 | 0 | - | - | - | - | 200 +- 100 |" in md
     assert "ratio 0.40 / 0.65" in md and "MLP (64, 64)" in md
+    assert "| MIFQ return (24) | MIFQ norm |" in md and "| 5687.83 / 1547.32 / - / 3694.13 |" in md
 
 
 def test_data_dir_names_the_missing_file(tmp_path):
