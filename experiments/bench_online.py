@@ -316,7 +316,8 @@ def main(argv: list[str] | None = None) -> int:
 
         cfg, online = protocol_configs(cfg, online, args.protocol, discrete=spec.is_discrete,
                                        episode_length=env.episode_length, online_mode=True,
-                                       warmup_transitions=args.warmup_transitions)
+                                       warmup_transitions=args.warmup_transitions,
+                                       authors_epoch=preset.authors_epoch)
         online = dataclasses.replace(online, **over)
     if args.updates % online.updates_per_iteration:
         raise ValueError(f"--updates ({args.updates}) must be a multiple of the loop's updates per iteration "

@@ -183,7 +183,8 @@ def main(argv: list[str] | None = None) -> int:
         over = {k: getattr(args, k) for k in ("num_envs", "warmup_steps", "buffer_capacity") if getattr(args, k) is not None}
         proto_algo, online = protocol_configs(task.algo_cfg, task.preset.online, args.protocol,
                                               discrete=task.env.num_actions is not None,
-                                              episode_length=task.env.episode_length, online_mode=True)
+                                              episode_length=task.env.episode_length, online_mode=True,
+                                              authors_epoch=task.preset.authors_epoch)
         online = dataclasses.replace(online, **over)
         algo_over = {k: getattr(args, k) for k in ("chi2", "truncation") if getattr(args, k) is not None}
         if args.method != "mafis":  # the protocol's MAFIS choices stay MAFIS's

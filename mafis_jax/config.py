@@ -460,7 +460,7 @@ AUTHORS_CONTINUOUS_WARMUP = 100_000
 
 def apply_online_protocol(
     online: OnlineConfig, protocol: str, *, discrete: bool, episode_length: int,
-    warmup_transitions: int | None = None,
+    warmup_transitions: int | None = None, authors_epoch: int = 5,
 ) -> OnlineConfig:
     """The online loop of ``protocol`` (``online`` unchanged for ``"mafisjax"``).
 
@@ -470,8 +470,10 @@ def apply_online_protocol(
         transition); ``warmup_transitions`` (default their 1e5) random transitions before
         the first update; a 1e6-transition replay; absorbing rows at terminations;
       * discrete (``run.py`` 241-261, ``runalgo.sh``): 16 episodes collected per iteration
-        (16 envs for one episode each), a replay of 16 episodes (only those), 5 updates on
-        one batch of 16 expert + 16 replay episodes, no warm-up. The 16 + 16 batch needs the
+        (16 envs for one episode each), a replay of 16 episodes (only those), ``authors_epoch``
+        updates on one batch of 16 expert + 16 replay episodes (``IQLearner.train_online``
+        loops ``args.epoch`` times, ``learners/iq_learner.py`` 95-97; ``runalgo.sh`` passes
+        epoch=5 for MPE and SMACv2, 2 for Gold Miner), no warm-up. The 16 + 16 batch needs the
         algorithm's batch size set to 16 (:func:`apply_protocol` leaves it to the caller).
     """
     if protocol not in PROTOCOLS:
@@ -480,7 +482,7 @@ def apply_online_protocol(
         return online
     if discrete:
         return dataclasses.replace(
-            online, num_envs=16, env_steps_per_update=episode_length, updates_per_iteration=5,
+            online, num_envs=16, env_steps_per_update=episode_length, updates_per_iteration=authors_epoch,
             same_batch=True, buffer_capacity=16, warmup_steps=0, warmup_before_updates=False,
             absorbing_rows=0, replay_without_replacement=True,
         )
@@ -497,7 +499,7 @@ __all__ += ["protocol_configs"]
 
 def protocol_configs(
     algo: MafisConfig, online: OnlineConfig, protocol: str, *, discrete: bool, episode_length: int,
-    online_mode: bool, warmup_transitions: int | None = None,
+    online_mode: bool, warmup_transitions: int | None = None, authors_epoch: int = 5,
 ) -> tuple[MafisConfig, OnlineConfig]:
     """``(algo, online)`` of a preset under ``protocol`` (:func:`apply_protocol` and
     :func:`apply_online_protocol`). The authors' discrete online batch is 16 expert + 16
@@ -505,7 +507,7 @@ def protocol_configs(
     algorithm's batch to 16; offline it stays the preset's (their 32 expert episodes)."""
     a = apply_protocol(algo, protocol, discrete=discrete)
     o = apply_online_protocol(online, protocol, discrete=discrete, episode_length=episode_length,
-                              warmup_transitions=warmup_transitions)
+                              warmup_transitions=warmup_transitions, authors_epoch=authors_epoch)
     if protocol == "authors" and discrete and online_mode:
         a = dataclasses.replace(a, batch_size=16)
     return a, o

@@ -94,6 +94,10 @@ class Preset:
     """Demonstration episodes the paper trains on (100 discrete, 20 continuous)."""
     online: OnlineConfig = field(default_factory=OnlineConfig)
     """Online MAFIS (`mafis train --mode online`): envs, update frequency, replay, warm-up."""
+    authors_epoch: int = 5
+    """Gradient steps per collected batch in the authors' discrete online loop (their
+    ``epoch``: 5 for MPE and SMACv2, 2 for Gold Miner in ``runalgo.sh``), used by
+    ``--protocol authors``."""
 
     def profile(self, name: str) -> tuple[Any, RunConfig]:
         """``(algo config, run config)`` of profile ``"quick"`` or ``"paper"``."""
@@ -177,6 +181,7 @@ def discrete_preset(env_id: str) -> Preset:
             final_eval_episodes=100,
         ),
         num_demo_episodes=100,
+        authors_epoch=2 if env_id.startswith("goldminer/") else 5,
     )
 
 

@@ -100,6 +100,7 @@ def _parse(argv: list[str]) -> TrainArgs:
         algo_cfg, online = protocol_configs(
             algo_cfg, online, known.protocol, discrete=env.num_actions is not None,
             episode_length=env.episode_length, online_mode=known.mode == "online",
+            authors_epoch=preset.authors_epoch,
         )
     cls = TrainArgs
     return tyro.cli(

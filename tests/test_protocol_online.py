@@ -62,6 +62,19 @@ def test_authors_online_configs():
     assert apply_online_protocol(c, "mafisjax", discrete=False, episode_length=1) is c
 
 
+def test_gold_miner_takes_two_authors_updates_per_batch():
+    """runalgo.sh runs Gold Miner with epoch=2 and MPE/SMACv2 with epoch=5."""
+    from mafis_jax.config import MafisConfig, protocol_configs
+    from mafis_jax.presets import load_preset
+
+    for env_id, epoch in (("goldminer/easy", 2), ("smacv2/terran_5_vs_5", 5), ("mpe/simple_spread", 5)):
+        preset = load_preset(env_id)
+        assert preset.authors_epoch == epoch
+        _, o = protocol_configs(MafisConfig(), preset.online, "authors", discrete=True, episode_length=100,
+                                online_mode=True, authors_epoch=preset.authors_epoch)
+        assert o.updates_per_iteration == epoch and o.num_envs == 16
+
+
 def test_absorbing_transitions_rows():
     M, n = 3, 2
     rows = TransitionBatch(
