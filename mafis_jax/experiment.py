@@ -39,6 +39,7 @@ from mafis_jax.presets import (
     ONLINE_METHODS,
     ONLINE_ONLY,
     Preset,
+    authors_offline_updates_of_data,
     load_preset,
     make_algo,
     make_explore_step,
@@ -109,7 +110,17 @@ class Task:
 
     @property
     def run_cfg(self) -> RunConfig:
-        return self.preset.profile(self.profile)[1]
+        """The profile's run; the ``paper`` profile of a discrete task counts the authors'
+        offline updates on these demonstrations' episode lengths
+        (:func:`~mafis_jax.presets.authors_offline_updates_of_data`: SMACv2 battles and Gold
+        Miner games that end early get more updates than their episode limit implies)."""
+        run = self.preset.profile(self.profile)[1]
+        if self.profile == "paper" and self.demos.is_discrete:
+            lengths = np.asarray(self.demos.mask).sum(axis=1)
+            updates = authors_offline_updates_of_data(lengths, self.algo_cfg.batch_size)
+            run = dataclasses.replace(run, num_updates=updates, updates_per_chunk=max(updates // 8, 1),
+                                      eval_every=max(updates // 8, 1))
+        return run
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -38,6 +38,7 @@ __all__ = [
     "ExpertPreset",
     "paper_protocol",
     "authors_offline_updates",
+    "authors_offline_updates_of_data",
     "AUTHORS_ALPHA",
     "CONTINUOUS_OFFLINE_UPDATES",
     "discrete_preset",
@@ -128,6 +129,34 @@ def authors_offline_updates(episode_length: int, batch_size: int = 32) -> int:
     a lower bound where episodes end early (SMACv2 battles, Gold Miner eliminations).
     """
     return round(AUTHORS_OFFLINE_T_ENV / (batch_size * (episode_length + 1)))
+
+
+def authors_offline_updates_of_data(lengths, batch_size: int = 32) -> int:
+    """Updates the authors' discrete offline loop makes for 3e6 ``t_env`` on these demonstrations.
+
+    Their ``demo_buffer.sample`` draws ``batch_size`` distinct episodes (pymarl's
+    ``np.random.choice(..., replace=False)``), and ``t_env`` grows by ``batch_size`` times the
+    longest of them plus one. With ``lengths`` the episodes' step counts, the expected increment
+    uses the exact law of that maximum, ``P(max <= l) = C(#{L <= l}, b) / C(E, b)``; the
+    budget is 3e6 over it. Every MPE episode lasts 25 steps, so MPE gets 3606 as
+    :func:`authors_offline_updates` does.
+
+    Args:
+        lengths: i[E] steps of each demonstration episode.
+    """
+    from math import comb
+
+    lengths = sorted(int(x) for x in lengths)
+    num, b = len(lengths), min(batch_size, len(lengths))
+    if num == 0:
+        raise ValueError("no demonstration episodes to count the authors' offline budget from")
+    total = comb(num, b)
+    expected, below = 0.0, 0.0
+    for steps in sorted(set(lengths)):
+        at_most = comb(sum(x <= steps for x in lengths), b) / total
+        expected += (steps + 1) * (at_most - below)
+        below = at_most
+    return round(AUTHORS_OFFLINE_T_ENV / (batch_size * expected))
 
 
 def paper_protocol(num_updates: int) -> RunConfig:

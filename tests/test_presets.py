@@ -1,5 +1,6 @@
 """mafis_jax.presets: every task's imitation and expert settings, against the paper's values."""
 
+import numpy as np
 import pytest
 
 from envs import registered
@@ -72,3 +73,17 @@ def test_discrete_presets_take_the_launch_scripts_alpha(env_id, alpha):
     preset = presets.load_preset(env_id)
     assert preset.algo.alpha == alpha and preset.profile("quick")[0].alpha == alpha
     assert preset.algo.batch_size == 32 and preset.num_demo_episodes == 100
+
+
+def test_authors_budget_of_data_follows_the_longest_sampled_episode():
+    """Equal lengths give the closed form; one long episode among short ones raises the expected
+    maximum by its chance to be drawn (32 of 100 episodes without replacement: 0.32)."""
+    assert presets.authors_offline_updates_of_data([25] * 100) == presets.authors_offline_updates(25)
+    mixed = [50] * 99 + [200]
+    expected_max = 0.32 * 201 + 0.68 * 51
+    assert presets.authors_offline_updates_of_data(mixed) == round(3e6 / (32 * expected_max))
+    brute = np.random.default_rng(0)
+    draws = [max(brute.choice(mixed, 32, replace=False)) + 1 for _ in range(20000)]
+    assert abs(3e6 / (32 * np.mean(draws)) - presets.authors_offline_updates_of_data(mixed)) < 15
+    with pytest.raises(ValueError, match="no demonstration episodes"):
+        presets.authors_offline_updates_of_data([])
