@@ -111,15 +111,17 @@ def _grad_columns(cols, e, c, act_in_rows, hidden_w, hidden_b, out, precision: P
     return [jnp.sum(dz * w_j, axis=-1) for w_j in act_in_rows]
 
 
-def _grad_columns_fused_top(cols, e, c, act_in_rows, w_chunk, wt_chunk, b_chunk, out_chunk, num_chunks: int,
+def _grad_columns_fused_top(cols, e, c, act_in_rows, w_chunk, b_chunk, out_chunk, num_chunks: int,
                             precision: Precision):
     """:func:`_grad_columns` for a 2-layer MLP with the top layer fused by column chunks.
 
     z_2 = h_1 W + b splits into column blocks, and each block's backward contribution
     dh_1 += (1[z_2 > 0] c w_out)[:, block] W[:, block]^T needs only that block: so the
     forward and backward of the top layer run block by block (the chunk accessors return
-    W[:, block] f32[H0, C], W^T[block, :] f32[C, H0], b[block], w_out[block]) and no
-    (rows, H1) tile is ever formed — fewer live registers and shared memory in the kernel.
+    W[:, block] f32[H0, C], b[block], w_out[block]) and no (rows, H1) tile is ever formed.
+    Both products read the same block of W: the backward one contracts its column axis
+    (``dz @ W[:, block]^T`` as a ``dot_general``), so the kernel holds one copy of W
+    (256 x 256 bf16 = 128 KB) rather than W and its transpose.
     """
     dt = _matmul_dtype(precision)
     prec = _lax_precision(precision)
@@ -135,7 +137,8 @@ def _grad_columns_fused_top(cols, e, c, act_in_rows, w_chunk, wt_chunk, b_chunk,
     for i in range(num_chunks):
         z = jnp.dot(h, w_chunk(i), precision=prec, preferred_element_type=jnp.float32) + b_chunk(i)
         dz = jnp.where(z > 0, c[..., None] * out_chunk(i), 0.0).astype(dt)
-        part = jnp.dot(dz, wt_chunk(i), precision=prec, preferred_element_type=jnp.float32)
+        part = jax.lax.dot_general(dz, w_chunk(i), (((dz.ndim - 1,), (1,)), ((), ())), precision=prec,
+                                   preferred_element_type=jnp.float32)
         dh = part if dh is None else dh + part
     dz = jnp.where(first_layer() > 0, dh, 0.0)
     return [jnp.sum(dz * w_j, axis=-1) for w_j in act_in_rows]
@@ -196,7 +199,7 @@ def resolve_implementation(implementation: str) -> str:
 def _kernel(hp_ref, e_ref, c_ref, a_ref, noise_ref, eta_ref, wa_ref, *refs, cfg: SGLDConfig, d: int,
             num_hidden: int, precision: Precision, chunk: int):
     w_refs, b_refs = refs[:num_hidden], refs[num_hidden:2 * num_hidden]
-    wo_ref, wt_ref, out_ref = refs[2 * num_hidden], refs[2 * num_hidden + 1], refs[2 * num_hidden + 2]
+    wo_ref, out_ref = refs[2 * num_hidden], refs[2 * num_hidden + 1]
     eps, sigma, delta = hp_ref[0], hp_ref[1], hp_ref[2]
     e = e_ref[...]
     c = c_ref[...]
@@ -208,8 +211,7 @@ def _kernel(hp_ref, e_ref, c_ref, a_ref, noise_ref, eta_ref, wa_ref, *refs, cfg:
             blk = lambda i: slice(i * chunk, (i + 1) * chunk)
             g = _grad_columns_fused_top(
                 list(cols), e, c, rows,
-                lambda i: w_refs[0][:, blk(i)], lambda i: wt_ref[blk(i), :],
-                lambda i: b_refs[0][blk(i)], lambda i: wo_ref[blk(i)], H1 // chunk, precision,
+                lambda i: w_refs[0][:, blk(i)], lambda i: b_refs[0][blk(i)], lambda i: wo_ref[blk(i)], H1 // chunk, precision,
             )
         else:
             ws = [r[...] for r in w_refs]
@@ -256,7 +258,6 @@ def _pallas_langevin(hp, e_rows, c_rows, a_rows, noise, w: MLPWeights, *, cfg: S
     num_hidden = len(ww.hidden_w)
     if chunk and (num_hidden != 1 or ww.hidden_w[0].shape[1] % chunk or not _pow2(chunk)):
         chunk = 0  # the fused top layer covers the 2-layer critic only
-    wt = ww.hidden_w[0].T if chunk else jnp.zeros((1,), jnp.float32)
     full = lambda x: pl.BlockSpec(x.shape, lambda i, _n=x.ndim: (0,) * _n)
     in_specs = [
         full(hp),
@@ -269,7 +270,6 @@ def _pallas_langevin(hp, e_rows, c_rows, a_rows, noise, w: MLPWeights, *, cfg: S
         *[full(x) for x in ww.hidden_w],
         *[full(x) for x in ww.hidden_b],
         full(ww.out),
-        full(wt),
     ]
     kwargs = {}
     if not interpret:
@@ -285,7 +285,7 @@ def _pallas_langevin(hp, e_rows, c_rows, a_rows, noise, w: MLPWeights, *, cfg: S
         interpret=interpret,
         name="fused_langevin_mlp",
         **kwargs,
-    )(hp, e_p, c_p, a_t, noise_t, etas, ww.act_in, *ww.hidden_w, *ww.hidden_b, ww.out, wt)
+    )(hp, e_p, c_p, a_t, noise_t, etas, ww.act_in, *ww.hidden_w, *ww.hidden_b, ww.out)
     return out[:, :R].T
 
 
