@@ -46,6 +46,7 @@ __all__ = [
     "MPE_EXPERT",
     "MUJOCO_EXPERT",
     "SMACV2_EXPERT",
+    "GOLDMINER_EXPERT",
     "make_algo",
     "run_config",
     "make_explore_step",
@@ -201,7 +202,8 @@ def load_preset(env_id: str) -> Preset:
 
 
 # ---------------------------------------------------------------------------------------
-# Experts: PPO (MaMuJoCo, centralized) and MAPPO (MPE) that record the demonstrations.
+# Experts: PPO (MaMuJoCo, centralized) and MAPPO (MPE, SMACv2, Gold Miner) that record the
+# demonstrations.
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -239,6 +241,21 @@ SMACV2_EXPERT = PPOConfig(
 the first 100 updates, then plain PPO."""
 
 
+GOLDMINER_EXPERT = PPOConfig(
+    num_envs=1024, num_steps=100, total_timesteps=200_000_000, chunk_updates=10, update_epochs=4,
+    num_minibatches=4, lr=5e-4, anneal_lr=False, ent_coef=0.01, gamma=0.99, reward_scale=0.01,
+    clip_value=False, hidden=(128, 128),
+)
+"""Gold Miner experts (100-step games, 6 actions under the authors' mask, two learners sharing
+the team reward): 1024 envs x one whole game per update (102,400 env steps). Team returns run in
+the thousands (a craft scores up to 50 per learner), so rewards are scaled by 0.01 for learning
+and the value update is not clipped (a +-0.2 clip would hold the critic back on returns of
+order 10-50). Plain MAPPO: the scripted bots (:mod:`envs.goldminer.greedy` and the others)
+act on the game state (positions, energies, gold amounts, bot memories), not on a learner's
+199-feature observation, so they cannot be the ``PPOConfig.teacher``, which is called on
+``(obs, avail)``."""
+
+
 def expert_tasks() -> dict[str, ExpertPreset]:
     """env id -> its :class:`ExpertPreset`.
 
@@ -249,7 +266,8 @@ def expert_tasks() -> dict[str, ExpertPreset]:
     clipping the critic fits unscaled returns faster, and the actor sees normalized
     advantages either way. simple_reference kickstarts MAPPO from the scripted heuristic (say
     the partner's goal, go where told) for its first 100 updates: plain MAPPO does not
-    discover the communication protocol there and plateaus.
+    discover the communication protocol there and plateaus. Gold Miner's three levels share
+    :data:`GOLDMINER_EXPERT` (plain MAPPO, no teacher: see there).
     """
     mujoco = {"obs_mode": "global", "profile": "fast"}
     replace = dataclasses.replace
@@ -270,6 +288,10 @@ def expert_tasks() -> dict[str, ExpertPreset]:
             f"smacv2/{race}_{size}": ExpertPreset(algo="mappo", config=SMACV2_EXPERT)
             for race in ("terran", "protoss", "zerg")
             for size in ("5_vs_5", "10_vs_11")
+        },
+        **{
+            f"goldminer/{level}": ExpertPreset(algo="mappo", config=GOLDMINER_EXPERT)
+            for level in ("easy", "medium", "hard")
         },
     }
 

@@ -1,9 +1,13 @@
 """mafis_jax.presets: every task's imitation and expert settings, against the paper's values."""
 
+import dataclasses
+
+import jax
 import pytest
 
-from envs import registered
+from envs import make, registered
 from mafis_jax import presets
+from mafis_jax.experts.runner import make_expert
 
 
 @pytest.mark.parametrize("env_id", ["mpe/simple_spread", "mamujoco/ant_2x4"])
@@ -36,7 +40,7 @@ def test_unknown_task_lists_presets():
 
 
 def test_expert_presets_cover_every_task_with_an_expert_trainer():
-    with_experts = [i for i in registered() if i.startswith(("mpe/", "mamujoco/", "smacv2/"))]
+    with_experts = [i for i in registered() if i.startswith(("mpe/", "mamujoco/", "smacv2/", "goldminer/"))]
     assert sorted(presets.expert_tasks()) == sorted(with_experts)
     _, smac = presets.expert_preset("smacv2/zerg_10_vs_11")
     assert smac.algo == "mappo" and smac.config.teacher == "heuristic"
@@ -49,6 +53,26 @@ def test_expert_presets_cover_every_task_with_an_expert_trainer():
     assert (ant.config.num_envs, ant.config.gamma, ant.config.ent_coef) == (4096, 0.97, 1e-2)
     with pytest.raises(ValueError, match="no expert preset for task 'mpe/nope'"):
         presets.expert_preset("mpe/nope")
+
+
+@pytest.mark.parametrize("level", ["easy", "medium", "hard"])
+def test_goldminer_expert_preset_builds_plain_mappo(level):
+    env_id, preset = presets.expert_preset(f"goldminer_{level}")
+    assert env_id == f"goldminer/{level}" and preset.algo == "mappo" and preset.env_options == {}
+    cfg = preset.config
+    assert cfg.teacher == "" and cfg.num_steps == make(env_id).episode_length == 100
+    assert cfg.reward_scale == 0.01 and not cfg.clip_value
+    algo = make_expert(preset.algo, cfg, make(env_id))
+    actor = jax.eval_shape(algo.init, jax.random.key(0)).learner.actor["params"]
+    kernels = [actor[k]["kernel"].shape for k in sorted(actor)]
+    assert kernels == [(199 + 2, 128), (128, 128), (128, 6)]  # obs + agent id -> 6 actions
+
+
+def test_goldminer_has_no_kickstart_teacher():
+    _, preset = presets.expert_preset("goldminer/easy")
+    cfg = dataclasses.replace(preset.config, teacher="heuristic", kickstart_updates=10)
+    with pytest.raises(ValueError, match="goldminer/easy: no observation-level teacher"):
+        make_expert("mappo", cfg, make("goldminer/easy"))
 
 
 def test_make_algo_unknown_method():

@@ -77,9 +77,15 @@ def make_mappo_model(env, hidden: tuple[int, ...], action_factors: tuple[int, ..
 def make_teacher(name: str, env):
     """The kickstarting teacher ``(obs f32[n, o], avail) -> i32[n]`` named by ``PPOConfig.teacher``
     ("" -> None; "heuristic" -> the env's scripted policy from :mod:`envs.mpe.heuristics`, or
-    the focus-fire script of :mod:`envs.smacv2.heuristics` for ``smacv2/*``)."""
+    the focus-fire script of :mod:`envs.smacv2.heuristics` for ``smacv2/*``; ``goldminer/*`` has
+    none and raises)."""
     if not name:
         return None
+    if name == "heuristic" and env.id.startswith("goldminer/"):
+        raise ValueError(
+            f"{env.id}: no observation-level teacher; the Gold Miner bots act on the game state "
+            "(positions, energies, gold, their own memories), not on (obs, avail)"
+        )
     if name == "heuristic" and env.id.startswith("smacv2/"):
         from envs.smacv2.heuristics import heuristic_actions as smacv2_heuristic
 
