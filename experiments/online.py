@@ -132,7 +132,8 @@ def markdown(rows: list[dict], skipped: dict[str, str]) -> str:
         ge = "-" if off is None else ("yes" if r["return_mean"] >= off["return_mean"] else "**no**")
         tp = r["throughput"]
         method = r.get("method", "mafis")
-        paper = PAPER_TABLE1[r["task"]]["online"] if method == "mafis" else "-"
+        paper = PAPER_TABLE1[r["task"]]["online"] if method == "mafis" else None
+        paper = "-" if paper is None else paper
         lines.append(
             f"| {r['task']} | {method} | {r['episodes']} | {r['updates']} | {r['env_steps_per_seed']} | {ret} | "
             f"{r['normalized_mean']:.2f} +- {r['normalized_std']:.2f} | {off_s} | {ge} | "

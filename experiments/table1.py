@@ -81,7 +81,9 @@ def missing_data(task: str, data_dir: Path = DATA_DIR) -> str | None:
     path = Path(data_dir) / f"{task_name(task)}.h5"
     if task.startswith("mpe/") or path.is_file():
         return None
-    return f"no {path} (the expert demonstrations)"
+    path = path.resolve()
+    shown = path.relative_to(REPO) if path.is_relative_to(REPO) else path
+    return f"no {shown} (the expert demonstrations)"
 
 
 def skip_reasons(rows: list[dict], data_dir: Path = DATA_DIR) -> dict[str, str]:
@@ -150,10 +152,16 @@ def _nrm(r: dict | None) -> str:
     return "-" if r is None else f"{r['normalized_mean']:.2f} +- {r['normalized_std']:.2f}"
 
 
+def _better(mafis: dict | None, other: dict | None) -> str:
+    if mafis is None or other is None:
+        return "-"
+    return "yes" if mafis["normalized_mean"] > other["normalized_mean"] else "**no**"
+
+
 def markdown(rows: list[dict], skipped: dict[str, str]) -> str:
-    """The Markdown table: per task, expert/random, BC and MAFIS (paper protocol and ours)."""
+    """The Markdown table: per task, expert/random, BC, MIFQ and MAFIS (paper protocol and ours)."""
     lines = [
-        "# Table 1, offline: MAFIS vs behavioural cloning",
+        "# Table 1, offline: MAFIS vs behavioural cloning and MIFQ",
         "",
         "Mean over seeds +- std over seeds of each seed's mean return on the final checkpoint.",
         "MPE: `return` sums all 25 steps (ours), `(24)` the first 24 steps (the paper's",
@@ -176,18 +184,17 @@ def markdown(rows: list[dict], skipped: dict[str, str]) -> str:
         lines += [f"- {fam} {method.upper()}: {s}" for fam, method, s in nets]
     lines += [
         "",
-        "| task | data | episodes/seed | expert (24) | random | BC return (24) | BC norm | MAFIS return (24) | MAFIS norm | MAFIS > BC | gap to expert (24): ours / paper | paper expert / BC / MAFIS |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| task | data | episodes/seed | expert (24) | random | BC return (24) | BC norm | MIFQ return (24) | MIFQ norm | MAFIS return (24) | MAFIS norm | MAFIS > BC | MAFIS > MIFQ | gap to expert (24): ours / paper | paper expert / BC / MIFQ / MAFIS |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     by = {(r["task"], r["method"], r["episodes"]): r for r in rows}
     for task in TASKS:
         for episodes in sorted({k[2] for k in by if k[0] == task}):
             bc, mf = by.get((task, "bc", episodes)), by.get((task, "mafis", episodes))
-            any_row = bc or mf
+            mq = by.get((task, "mifq", episodes))
+            any_row = bc or mf or mq
             big = not task.startswith("mpe/")
             expert = _fmt(any_row["expert_return"], big) + ("" if big else f" ({any_row['expert_return24']:.2f})")
-            better = "-" if bc is None or mf is None else (
-                "yes" if mf["normalized_mean"] > bc["normalized_mean"] else "**no**")
             p = PAPER_TABLE1[task]
             if mf is None:
                 gap = "-"
@@ -197,15 +204,18 @@ def markdown(rows: list[dict], skipped: dict[str, str]) -> str:
                 gap = f"ratio {mf['return_mean'] / mf['expert_return']:.2f} / {p['mafis'] / p['expert']:.2f}"
             lines.append(
                 f"| {task} | {any_row['data']['kind']} | {episodes} | {expert} | "
-                f"{_fmt(any_row['random_return'], big)} | {_ret(bc, big)} | {_nrm(bc)} | {_ret(mf, big)} | "
-                f"{_nrm(mf)} | {better} | {gap} | {p['expert']} / {p['bc']} / {p['mafis']} |"
+                f"{_fmt(any_row['random_return'], big)} | {_ret(bc, big)} | {_nrm(bc)} | {_ret(mq, big)} | "
+                f"{_nrm(mq)} | {_ret(mf, big)} | {_nrm(mf)} | {_better(mf, bc)} | {_better(mf, mq)} | {gap} | "
+                f"{p['expert']} / {p['bc']} / {p.get('mifq', '-')} / {p['mafis']} |"
             )
     for task, reason in skipped.items():
-        lines.append(f"| {task} | skipped: {reason} | | | | | | | | | | |")
+        lines.append(f"| {task} | skipped: {reason} | | | | | | | | | | | | | |")
     lines += [
         "",
+        "MIFQ: discrete actions only (as in the paper), so no MaMuJoCo rows; the paper's MIFQ",
+        "column covers MPE only.",
         "Gap to the expert: expert minus MAFIS on 24-step returns for MPE (target: at most the",
-        "paper's); MaMuJoCo: MAFIS / expert return ratio (target: at least the paper's).",
+        "paper's); MaMuJoCo and Gold Miner: MAFIS / expert return ratio (target: at least the paper's).",
         "Learning curves: `table1_<task>.png`. Seed-0 runs: `experiments/checkpoints/<method>_offline/<task>/`.",
         "",
     ]

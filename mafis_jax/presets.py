@@ -7,8 +7,8 @@ and a quick CPU profile) and the expert presets (PPO / MAPPO), plus what a prese
     algo, algo_cfg = make_algo("mafis", algo_cfg, EnvSpec.from_env(env))
     expert = expert_preset("mpe/simple_spread")         # an ExpertPreset for `mafis expert`
 
-Every MPE task shares the discrete settings and every MaMuJoCo task the continuous ones, so
-a preset is its family's factory applied to the env id. Run budgets come from the preset
+Every MPE and Gold Miner task shares the discrete settings and every MaMuJoCo task the
+continuous ones, so a preset is its family's factory applied to the env id. Run budgets come from the preset
 (``Preset.quick`` / ``Preset.paper``); commands and scripts only override them.
 
 Shipped artifacts live beside the package in a checkout: :data:`DATA_DIR` (demonstrations)
@@ -39,6 +39,7 @@ __all__ = [
     "paper_protocol",
     "mpe_preset",
     "mamujoco_preset",
+    "goldminer_preset",
     "task_name",
     "load_preset",
     "expert_preset",
@@ -179,7 +180,17 @@ def mamujoco_preset(env_id: str) -> Preset:
     )
 
 
-FAMILY_PRESETS = {"mpe/": mpe_preset, "mamujoco/": mamujoco_preset}
+def goldminer_preset(env_id: str) -> Preset:
+    """The preset of a Gold Miner level: the paper's discrete settings, as :func:`mpe_preset`
+    (GRU agents, mixer embed 256 with dropout 0.5, batch 32 whole episodes, alpha 0.2, lr 5e-4,
+    gamma 0.99; 100 expert episodes; Table 1's protocol), on 100-step games. ``quick`` keeps
+    MPE's 64x64 mixer with 1000 updates (a batch holds 4x MPE's steps).
+    """
+    base = mpe_preset(env_id)
+    return dataclasses.replace(base, quick=dataclasses.replace(base.quick, num_updates=1000))
+
+
+FAMILY_PRESETS = {"mpe/": mpe_preset, "mamujoco/": mamujoco_preset, "goldminer/": goldminer_preset}
 """Env-id prefix -> the preset factory of that task family."""
 
 
@@ -188,7 +199,7 @@ def _preset_tasks() -> list[str]:
 
 
 def load_preset(env_id: str) -> Preset:
-    """The :class:`Preset` of a registered MPE or MaMuJoCo task.
+    """The :class:`Preset` of a registered MPE, MaMuJoCo or Gold Miner task.
 
     Raises:
         ValueError: no preset for ``env_id`` (the message lists the known tasks).

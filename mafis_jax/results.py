@@ -38,14 +38,18 @@ PAPER_EPISODES = 10
 """Table 1's protocol: 10 evaluation episodes per seed."""
 
 PAPER_TABLE1 = {
-    "mpe/simple_spread": {"expert": -11.44, "bc": -20.27, "mafis": -18.77, "online": -17.84},
-    "mpe/simple_reference": {"expert": -12.98, "bc": -30.82, "mafis": -17.80, "online": -15.87},
-    "mpe/simple_speaker_listener": {"expert": -8.50, "bc": -21.92, "mafis": -13.49, "online": -11.60},
+    "mpe/simple_spread": {"expert": -11.44, "bc": -20.27, "mifq": -39.95, "mafis": -18.77, "online": -17.84},
+    "mpe/simple_reference": {"expert": -12.98, "bc": -30.82, "mifq": -18.74, "mafis": -17.80, "online": -15.87},
+    "mpe/simple_speaker_listener": {"expert": -8.50, "bc": -21.92, "mifq": -29.40, "mafis": -13.49, "online": -11.60},
     "mamujoco/ant_2x4": {"expert": 5687.83, "bc": 1547.32, "mafis": 3694.13, "online": 3790.63},
     "mamujoco/halfcheetah_2x3": {"expert": 9187.68, "bc": 2333.69, "mafis": 2446.51, "online": 3114.38},
     "mamujoco/walker2d_2x3": {"expert": 6481.51, "bc": 1743.18, "mafis": 3679.56, "online": 3685.90},
+    "goldminer/easy": {"expert": 4810, "bc": 2396, "mafis": 4004, "online": None},
+    "goldminer/medium": {"expert": 4815, "bc": 2295, "mafis": 3979, "online": None},
+    "goldminer/hard": {"expert": 4692, "bc": 2309, "mafis": 3851, "online": None},
 }
-"""The paper's Table 1 returns (MPE: 24-step returns): expert, BC, MAFIS offline and online."""
+"""The paper's Table 1 returns (MPE: 24-step returns): expert, BC, MIFQ (MPE only), MAFIS offline
+and online (None: no online number for Gold Miner)."""
 
 
 def algo_summary(algo_config: dict, continuous: bool) -> str:
@@ -106,7 +110,7 @@ def make_rows(
             "updates": int(updates),
             "per_seed_return": r.tolist(),
             "profile": profile,
-            "networks": algo_summary(algo_config or {}, not mpe),
+            "networks": algo_summary(algo_config or {}, task.startswith("mamujoco/")),
             "data": source,
             "device": device,
             "train_seconds": round(float(train_seconds), 1),

@@ -34,6 +34,17 @@ def test_preset_holds_the_papers_values(env_id):
         preset.profile("fast")
 
 
+@pytest.mark.parametrize("level", ["easy", "medium", "hard"])
+def test_goldminer_preset_is_the_papers_discrete_one(level):
+    preset = presets.load_preset(f"goldminer/{level}")
+    algo, paper = preset.profile("paper")
+    assert algo == presets.load_preset("mpe/simple_spread").algo  # one discrete setting for all
+    assert (algo.alpha, algo.batch_size, algo.network.gru_hidden) == (0.2, 32, 64)
+    assert (paper.num_updates, paper.num_seeds, preset.num_demo_episodes) == (3_000_000, 5, 100)
+    quick_algo, quick = preset.profile("quick")
+    assert quick.num_updates == 1000 and quick_algo.network.mixer_hidden == (64, 64)
+
+
 def test_unknown_task_lists_presets():
     with pytest.raises(ValueError, match="no preset for task 'mpe/nope'.*mamujoco_ant_2x4.*mpe_simple_spread"):
         presets.load_preset("mpe/nope")

@@ -85,8 +85,23 @@ def test_paper_protocol_only_gives_one_row():
     assert "return24_mean" not in rows[0] and "SGLD K=10 N=8" in rows[0]["networks"]
     assert row_done(rows, "mamujoco/ant_2x4", "mafis", args, {"sha1": "x"})
     md = table1.markdown(rows, {})
-    assert "| mamujoco/ant_2x4 | expert | 10 | 500 | 0 | - | - | 200 +- 100 |" in md
+    assert "| mamujoco/ant_2x4 | expert | 10 | 500 | 0 | - | - | - | - | 200 +- 100 |" in md  # BC, MIFQ empty
     assert "ratio 0.40 / 0.65" in md and "MLP (64, 64)" in md
+
+
+def test_goldminer_rows_are_discrete_whole_game_rows():
+    """Gold Miner: GRU networks in the row (not MaMuJoCo's MLP label), whole-game returns
+    (no 24-step column), the MAFIS / expert ratio against the paper's and no paper MIFQ."""
+    args = table1.Table1Args(tasks=("goldminer/easy",), final_episodes=10, updates=7, seeds=2)
+    algo_config = {"batch_size": 32, "network": {"gru_hidden": 64, "mixer_hidden": [64, 64]}}
+    rows = make_rows("goldminer/easy", "mafis", np.stack([np.full(10, 3000.0), np.full(10, 4000.0)]),
+                     {"return": 4000.0}, {"return": 1000.0}, {"kind": "expert", "sha1": "x"}, args, "cpu",
+                     algo_config=algo_config)
+    assert rows[0]["networks"] == "GRU 64, mixer (64, 64), batch 32 episodes"
+    assert "return24_mean" not in rows[0] and rows[0]["normalized_mean"] == pytest.approx(0.5 * (2 / 3 + 1))
+    md = table1.markdown(rows, {})
+    assert "| goldminer/easy | expert | 10 | 4000 | 1000 | - | - | - | - | 3500 +- 500 |" in md
+    assert "ratio 0.88 / 0.83 | 4810 / 2396 / - / 4004 |" in md
 
 
 def test_data_dir_names_the_missing_file(tmp_path):
