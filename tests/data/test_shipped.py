@@ -1,7 +1,7 @@
 """Every shipped dataset loads, fits its env, and its recorded expert return matches a fresh
 evaluation of the shipped expert.
 
-MPE: a fresh rollout of all 100 episodes with the recorded seed (seconds). MaMuJoCo: the
+MPE and Gold Miner: a fresh rollout of all 100 episodes with the recorded seed (seconds). MaMuJoCo: the
 default run checks that the shipped expert's deterministic policy reproduces every recorded
 action from the recorded observation (no physics); the fresh 20-episode MJX rollout (minutes
 of compile and 1000-step episodes on CPU) is behind the ``slow`` marker.
@@ -28,6 +28,7 @@ MAMUJOCO_TASKS = ("mamujoco_ant_2x4", "mamujoco_halfcheetah_2x3", "mamujoco_walk
 PAPER_EXPERT_24 = {"mpe_simple_spread": -11.44, "mpe_simple_reference": -12.98, "mpe_simple_speaker_listener": -8.50}
 SHIPPED = sorted(p.stem for p in DATA.glob("*.h5")) if DATA.is_dir() else []
 SHIPPED_MAMUJOCO = [t for t in SHIPPED if t.startswith("mamujoco_")]
+SHIPPED_GOLDMINER = [t for t in SHIPPED if t.startswith("goldminer_")]
 
 
 def _env_id(task: str) -> str:
@@ -53,7 +54,7 @@ def test_shipped_dataset(task):
     env, demos, meta = _load(task)
     assert meta["env_id"] == env_id
     assert demos.num_episodes == meta["num_episodes"]
-    assert demos.num_episodes == (100 if env_id.startswith("mpe/") else 20)
+    assert demos.num_episodes == (20 if env_id.startswith("mamujoco/") else 100)
     np.testing.assert_allclose(demos.returns().mean(), meta["expert_return_mean"], rtol=1e-5)
     np.testing.assert_allclose(demos.returns(24).mean(), meta["expert_return_24_mean"], rtol=1e-5)
     policy = load_policy(ROOT / meta["expert"])
@@ -127,4 +128,23 @@ def test_mamujoco_expert_meets_target(task):
     assert result["eval"]["num_episodes"] == 100
     assert result["eval"]["return_mean"] >= MAMUJOCO_TARGET[task], (
         f"{task}: expert {result['eval']['return_mean']:.1f} below the target {MAMUJOCO_TARGET[task]}"
+    )
+
+
+# The paper's Gold Miner experts (Table 1): team return over whole 100-step games.
+PAPER_GOLDMINER = {"goldminer_easy": 4810.0, "goldminer_medium": 4815.0, "goldminer_hard": 4692.0}
+BELOW_PAPER_GOLDMINER: dict[str, str] = {
+    "goldminer_easy": "MAPPO trained 6.4M env steps on 2 CPU cores (19 min): 4259 on its demonstrations",
+}
+
+
+@pytest.mark.parametrize(
+    "task",
+    [pytest.param(t, marks=pytest.mark.xfail(strict=True, reason=BELOW_PAPER_GOLDMINER[t]))
+     if t in BELOW_PAPER_GOLDMINER else t for t in SHIPPED_GOLDMINER],
+)
+def test_goldminer_expert_meets_paper(task):
+    meta = demos_meta(DATA / f"{task}.h5")
+    assert meta["expert_return_mean"] >= PAPER_GOLDMINER[task], (
+        f"{task}: expert {meta['expert_return_mean']:.0f} below the paper's {PAPER_GOLDMINER[task]:.0f}"
     )
