@@ -8,8 +8,8 @@ and a quick CPU profile) and the expert presets (PPO / MAPPO), plus what a prese
     expert = expert_preset("mpe/simple_spread")         # an ExpertPreset for `mafis expert`
 
 Every MPE and Gold Miner task shares the discrete settings and every MaMuJoCo task the
-continuous ones, so a preset is its family's factory applied to the env id. Run budgets come from the preset
-(``Preset.quick`` / ``Preset.paper``); commands and scripts only override them.
+continuous ones, so a preset is its family's factory applied to the env id. Run budgets come
+from the preset (``Preset.quick`` / ``Preset.paper``); commands and scripts only override them.
 
 Shipped artifacts live beside the package in a checkout: :data:`DATA_DIR` (demonstrations)
 and :data:`EXPERTS_DIR` (expert run directories); a non-editable install has neither, and
