@@ -81,7 +81,9 @@ def missing_data(task: str, data_dir: Path = DATA_DIR) -> str | None:
     path = Path(data_dir) / f"{task_name(task)}.h5"
     if task.startswith("mpe/") or path.is_file():
         return None
-    return f"no {path} (the expert demonstrations)"
+    path = path.resolve()
+    shown = path.relative_to(REPO) if path.is_relative_to(REPO) else path
+    return f"no {shown} (the expert demonstrations)"
 
 
 def skip_reasons(rows: list[dict], data_dir: Path = DATA_DIR) -> dict[str, str]:

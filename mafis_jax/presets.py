@@ -7,9 +7,9 @@ and a quick CPU profile) and the expert presets (PPO / MAPPO), plus what a prese
     algo, algo_cfg = make_algo("mafis", algo_cfg, EnvSpec.from_env(env))
     expert = expert_preset("mpe/simple_spread")         # an ExpertPreset for `mafis expert`
 
-Every MPE task shares the discrete settings and every MaMuJoCo task the continuous ones, so
-a preset is its family's factory applied to the env id. Run budgets come from the preset
-(``Preset.quick`` / ``Preset.paper``); commands and scripts only override them.
+Every MPE and Gold Miner task shares the discrete settings and every MaMuJoCo task the
+continuous ones, so a preset is its family's factory applied to the env id. Run budgets come
+from the preset (``Preset.quick`` / ``Preset.paper``); commands and scripts only override them.
 
 Shipped artifacts live beside the package in a checkout: :data:`DATA_DIR` (demonstrations)
 and :data:`EXPERTS_DIR` (expert run directories); a non-editable install has neither, and
@@ -50,6 +50,7 @@ __all__ = [
     "MPE_EXPERT",
     "MUJOCO_EXPERT",
     "SMACV2_EXPERT",
+    "GOLDMINER_EXPERT",
     "make_algo",
     "run_config",
     "make_explore_step",
@@ -190,7 +191,7 @@ def discrete_preset(env_id: str) -> Preset:
     expert episodes. ``paper`` runs the updates the authors' loop makes for the paper's "3e6
     steps" (:func:`authors_offline_updates` of the task's episode limit: 3606 on MPE).
     ``quick`` is `mafis train`'s CPU default: the same objective with a 64x64 mixer and 3000
-    updates.
+    updates on MPE, 1000 on SMACv2 and Gold Miner (their batches hold 4-8x MPE's steps).
     """
     alpha = AUTHORS_ALPHA.get(env_id, 0.2)
     episode_length = envs.make(env_id).episode_length
@@ -202,7 +203,7 @@ def discrete_preset(env_id: str) -> Preset:
             discrete=True, alpha=alpha, network=NetworkConfig(gru_hidden=64, mixer_hidden=(64, 64))
         ),
         quick=RunConfig(
-            num_updates=3000,
+            num_updates=3000 if env_id.startswith("mpe/") else 1000,
             num_seeds=1,
             updates_per_chunk=250,
             eval_every=1000,
@@ -266,7 +267,7 @@ def _preset_tasks() -> list[str]:
 
 
 def load_preset(env_id: str) -> Preset:
-    """The :class:`Preset` of a registered MPE or MaMuJoCo task.
+    """The :class:`Preset` of a registered MPE, MaMuJoCo or Gold Miner task.
 
     Raises:
         ValueError: no preset for ``env_id`` (the message lists the known tasks).
@@ -280,7 +281,8 @@ def load_preset(env_id: str) -> Preset:
 
 
 # ---------------------------------------------------------------------------------------
-# Experts: PPO (MaMuJoCo, centralized) and MAPPO (MPE) that record the demonstrations.
+# Experts: PPO (MaMuJoCo, centralized) and MAPPO (MPE, SMACv2, Gold Miner) that record the
+# demonstrations.
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -318,6 +320,21 @@ SMACV2_EXPERT = PPOConfig(
 the first 100 updates, then plain PPO."""
 
 
+GOLDMINER_EXPERT = PPOConfig(
+    num_envs=1024, num_steps=100, total_timesteps=200_000_000, chunk_updates=10, update_epochs=4,
+    num_minibatches=4, lr=5e-4, anneal_lr=False, ent_coef=0.01, gamma=0.99, reward_scale=0.01,
+    clip_value=False, hidden=(128, 128),
+)
+"""Gold Miner experts (100-step games, 6 actions under the authors' mask, two learners sharing
+the team reward): 1024 envs x one whole game per update (102,400 env steps). Team returns run in
+the thousands (a craft scores up to 50 per learner), so rewards are scaled by 0.01 for learning
+and the value update is not clipped (a +-0.2 clip would hold the critic back on returns of
+order 10-50). Plain MAPPO: the scripted bots (:mod:`envs.goldminer.greedy` and the others)
+act on the game state (positions, energies, gold amounts, bot memories), not on a learner's
+199-feature observation, so they cannot be the ``PPOConfig.teacher``, which is called on
+``(obs, avail)``."""
+
+
 def expert_tasks() -> dict[str, ExpertPreset]:
     """env id -> its :class:`ExpertPreset`.
 
@@ -328,7 +345,8 @@ def expert_tasks() -> dict[str, ExpertPreset]:
     clipping the critic fits unscaled returns faster, and the actor sees normalized
     advantages either way. simple_reference kickstarts MAPPO from the scripted heuristic (say
     the partner's goal, go where told) for its first 100 updates: plain MAPPO does not
-    discover the communication protocol there and plateaus.
+    discover the communication protocol there and plateaus. Gold Miner's three levels share
+    :data:`GOLDMINER_EXPERT` (plain MAPPO, no teacher: see there).
     """
     mujoco = {"obs_mode": "global", "profile": "fast"}
     replace = dataclasses.replace
@@ -349,6 +367,10 @@ def expert_tasks() -> dict[str, ExpertPreset]:
             f"smacv2/{race}_{size}": ExpertPreset(algo="mappo", config=SMACV2_EXPERT)
             for race in ("terran", "protoss", "zerg")
             for size in ("5_vs_5", "10_vs_11")
+        },
+        **{
+            f"goldminer/{level}": ExpertPreset(algo="mappo", config=GOLDMINER_EXPERT)
+            for level in ("easy", "medium", "hard")
         },
     }
 

@@ -117,7 +117,7 @@ def make_rows(
             "updates": int(updates),
             "per_seed_return": r.tolist(),
             "profile": profile,
-            "networks": algo_summary(algo_config or {}, not mpe),
+            "networks": algo_summary(algo_config or {}, task.startswith("mamujoco/")),
             "data": source,
             "device": device,
             "train_seconds": round(float(train_seconds), 1),

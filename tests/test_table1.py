@@ -90,6 +90,21 @@ def test_paper_protocol_only_gives_one_row():
     assert "| MIFQ return (24) | MIFQ norm |" in md and "| 5687.83 / 1547.32 / - / 3694.13 |" in md
 
 
+def test_goldminer_rows_are_discrete_whole_game_rows():
+    """Gold Miner: GRU networks in the row (not MaMuJoCo's MLP label), whole-game returns
+    (no 24-step column), the MAFIS / expert ratio against the paper's and no paper MIFQ."""
+    args = table1.Table1Args(tasks=("goldminer/easy",), final_episodes=10, updates=7, seeds=2)
+    algo_config = {"batch_size": 32, "network": {"gru_hidden": 64, "mixer_hidden": [64, 64]}}
+    rows = make_rows("goldminer/easy", "mafis", np.stack([np.full(10, 3000.0), np.full(10, 4000.0)]),
+                     {"return": 4000.0}, {"return": 1000.0}, {"kind": "expert", "sha1": "x"}, args, "cpu",
+                     algo_config=algo_config)
+    assert rows[0]["networks"] == "GRU 64, mixer (64, 64), batch 32 episodes"
+    assert "return24_mean" not in rows[0] and rows[0]["normalized_mean"] == pytest.approx(0.5 * (2 / 3 + 1))
+    md = table1.markdown(rows, {})
+    assert "| goldminer/easy | expert | 10 | 4000 | 1000 | - | - | - | - | 3500 +- 500 |" in md
+    assert "ratio 0.88 / 0.83 | 4810 / 2396 / - / 4004 |" in md
+
+
 def test_data_dir_names_the_missing_file(tmp_path):
     reason = table1.missing_data("mamujoco/walker2d_2x3", tmp_path)
     assert reason is not None and str(tmp_path / "mamujoco_walker2d_2x3.h5") in reason
