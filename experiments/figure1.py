@@ -74,8 +74,9 @@ def main(argv: list[str] | None = None) -> int:
                         final_eval_episodes=args.final_episodes, max_checkpoints=2)
     curves, expert = {}, None
     for method in args.methods:
-        run_dir, tpu = train_online(method, args.task, run_cfg, args.runs_dir, profile=args.profile, online=online,
-                                    quiet=args.quiet)
+        trained = train_online(method, args.task, run_cfg, args.runs_dir, profile=args.profile, online=online,
+                               quiet=args.quiet)
+        run_dir, tpu = trained.run_dir, trained.transitions_per_update
         curves[method] = read_curve(run_dir, tpu)
         expert = json.loads((run_dir / "config.json").read_text())["data"]["return_mean"]
         print(f"[figure1] {args.task} {method}: {args.updates} updates x {args.seeds} seeds -> {run_dir}")

@@ -51,6 +51,8 @@ class Figure2Args:
     """MA-GAIL's parallel envs per seed."""
     magail_steps: int = 25
     """MA-GAIL's steps of every env per iteration (25 = one MPE episode)."""
+    magail_bc_steps: int = 0
+    """MA-GAIL's behaviour-cloning warm start of its actor, in Adam steps (0 = off)."""
     seeds: int = 5
     """MA-GAIL seeds (vmapped)."""
     eval_every: int = 5
@@ -99,8 +101,10 @@ def main(argv: list[str] | None = None) -> int:
         run_cfg = RunConfig(num_updates=iters, num_seeds=args.seeds, updates_per_chunk=min(args.eval_every, iters),
                             eval_every=args.eval_every, eval_episodes=args.curve_episodes,
                             final_eval_episodes=args.final_episodes, max_checkpoints=2)
-        run_dir, tpu = train_online("magail", task, run_cfg, args.runs_dir, quiet=args.quiet,
-                                    magail_generator={"num_envs": args.magail_envs, "num_steps": args.magail_steps})
+        trained = train_online("magail", task, run_cfg, args.runs_dir, quiet=args.quiet,
+                               algo_overrides={"ppo.num_envs": args.magail_envs, "ppo.num_steps": args.magail_steps,
+                                               "bc_steps": args.magail_bc_steps})
+        run_dir, tpu = trained.run_dir, trained.transitions_per_update
         curves["MA-GAIL"] = read_curve(run_dir, tpu)
         sources["magail"] = str(run_dir.relative_to(REPO) if run_dir.is_relative_to(REPO) else run_dir)
         bc = bc_offline(args.results_dir, task)
@@ -112,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
             "task": task, "device": device, "curve_episodes_per_seed": args.curve_episodes,
             "curves": {k: curve_summary(*v) for k, v in curves.items()}, "sources": sources,
             "bc_offline_return": bc, "magail": {"iterations": iters, "envs": args.magail_envs,
-                                                "steps_per_iteration": args.magail_steps},
+                                                "steps_per_iteration": args.magail_steps,
+                                                "bc_warm_start_steps": args.magail_bc_steps},
             "missing": missing, "data": expert,
         }
         args.results_dir.mkdir(parents=True, exist_ok=True)

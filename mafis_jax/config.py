@@ -13,7 +13,8 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-__all__ = ["NetworkConfig", "SGLDConfig", "MafisConfig", "config_from_dict", "from_dict"]
+__all__ = ["NetworkConfig", "SGLDConfig", "MafisConfig", "config_from_dict", "from_dict", "field_paths",
+           "replace_fields"]
 
 
 def _value_from_json(hint: Any, value: Any) -> Any:
@@ -51,6 +52,59 @@ def from_dict(cls: type, d: dict[str, Any]) -> Any:
     if unknown:
         raise ValueError(f"{cls.__name__}: unknown keys {sorted(unknown)}")
     return cls(**{k: _value_from_json(hints[k], v) for k, v in d.items()})
+
+
+def _dataclass_arm(hint: Any) -> type | None:
+    """The dataclass a field annotated ``hint`` holds (``X`` or ``X | None``), else None."""
+    if dataclasses.is_dataclass(hint):
+        return hint
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        arms = [a for a in typing.get_args(hint) if dataclasses.is_dataclass(a)]
+        return arms[0] if len(arms) == 1 else None
+    return None
+
+
+def field_paths(cls: type) -> list[str]:
+    """Every leaf field of the config dataclass ``cls`` as a dotted path, nested configs
+    expanded (``MafisConfig`` -> ``["network.gru_hidden", ..., "alpha", ...]``)."""
+    hints = typing.get_type_hints(cls)
+    out: list[str] = []
+    for f in dataclasses.fields(cls):
+        sub = _dataclass_arm(hints[f.name])
+        out += [f"{f.name}.{p}" for p in field_paths(sub)] if sub is not None else [f.name]
+    return out
+
+
+def replace_fields(cfg: Any, overrides: dict[str, Any]) -> Any:
+    """``cfg`` (a frozen config dataclass) with the fields named by dotted paths replaced:
+    ``replace_fields(magail_cfg, {"ppo.num_envs": 8, "disc_lr": 1e-3})``. A path may also
+    name a whole nested config (``{"ppo": PPOConfig(...)}``); dashes count as underscores.
+
+    Raises:
+        ValueError: a path that is not a field of ``cfg``'s class (the message names it and
+        lists the valid paths), or a value the config's own checks refuse.
+    """
+    cls = type(cfg)
+    leaves = field_paths(cls)
+    known = set(leaves) | {p.rsplit(".", k)[0] for p in leaves for k in range(1, p.count(".") + 1)}
+    unknown = [p for p in overrides if p.replace("-", "_") not in known]
+    if unknown:
+        raise ValueError(f"{cls.__name__} has no field {', '.join(map(repr, unknown))}; "
+                         f"its fields: {', '.join(leaves)}")
+    direct: dict[str, Any] = {}
+    nested: dict[str, dict[str, Any]] = {}
+    for path, value in overrides.items():
+        head, _, rest = path.replace("-", "_").partition(".")
+        if rest:
+            nested.setdefault(head, {})[rest] = value
+        else:
+            direct[head] = value
+    for head, sub in nested.items():
+        inner = direct.get(head, getattr(cfg, head))
+        if inner is None:
+            raise ValueError(f"{cls.__name__}.{head} is None: set it whole before its fields {sorted(sub)}")
+        direct[head] = replace_fields(inner, sub)
+    return dataclasses.replace(cfg, **direct)
 
 
 @dataclass(frozen=True, kw_only=True)

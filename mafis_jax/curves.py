@@ -1,16 +1,17 @@
 """Online learning curves of several methods on one task: train (or resume), read, plot.
 
-What ``experiments/figure1.py`` (Ant 2x4: MAFIS vs the adversarial update) and
-``experiments/figure2.py`` (MPE: MAFIS, MIFQ, MA-GAIL, BC dashed) share:
+What ``experiments/figure1.py`` (Ant 2x4: MAFIS vs the adversarial update),
+``experiments/figure2.py`` (MPE: MAFIS, MIFQ, MA-GAIL, BC dashed) and the MA-GAIL rows of
+``experiments/online.py`` share:
 
-    run_dir, tpu = train_online(method, task, run_cfg, runs_dir)   # resumes a finished run
-    steps, returns = read_curve(run_dir, tpu)                      # env steps [K], returns [K, S]
+    trained = train_online(method, task, run_cfg, runs_dir)        # resumes a finished run
+    steps, returns = read_curve(trained.run_dir, trained.transitions_per_update)
     plot_curves(path, task, {"MAFIS": (steps, returns), ...}, hlines={"BC": -19.3})
 
 Every method goes through :func:`mafis_jax.experiment.train_method` with the task's preset
 (``mode="online"``): MAFIS, MIFQ and the adversarial update with the preset's online
-settings, MA-GAIL with its own MAPPO iterations (``magail_generator`` overrides its envs /
-steps per iteration).
+settings, MA-GAIL with its own MAPPO iterations (``algo_overrides`` such as
+``{"ppo.num_envs": 16, "ppo.num_steps": 25}`` set its rollout per iteration).
 """
 
 from __future__ import annotations
@@ -23,46 +24,51 @@ import numpy as np
 
 from mafis_jax.config import RunConfig
 
-__all__ = ["train_online", "read_curve", "plot_curves", "curve_summary"]
+__all__ = ["online_run_dir", "train_online", "read_curve", "plot_curves", "curve_summary"]
+
+
+def online_run_dir(runs_dir: Path, task: str, method: str) -> Path:
+    """``runs_dir/<task>/<method>_online``: where every online script keeps a method's run."""
+    return Path(runs_dir) / task.replace("/", "_") / f"{method}_online"
 
 
 def train_online(
     method: str,
-    task: str,
+    task: Any,
     run_cfg: RunConfig,
     runs_dir: Path,
     *,
     profile: str = "quick",
     online: dict[str, Any] | None = None,
-    magail_generator: dict[str, Any] | None = None,
+    algo_overrides: dict[str, Any] | None = None,
+    restart_on_other_data: bool = False,
+    time_limit_s: float | None = None,
     quiet: bool = True,
-) -> tuple[Path, int]:
-    """Train ``method`` online on ``task`` (resuming ``runs_dir/<task>/<method>_online``).
+):
+    """Train ``method`` online on ``task`` (resuming :func:`online_run_dir`).
 
     Args:
         method: mafis | mifq | adversarial | magail.
+        task: an env id (prepared here: the shipped data or scripted demonstrations cached in
+            the run directory), or a :class:`~mafis_jax.experiment.Task` already prepared.
         run_cfg: updates (MA-GAIL: MAPPO iterations), seeds, chunks, evaluation.
-        online: overrides of the preset's :class:`OnlineConfig` (not MA-GAIL).
-        magail_generator: overrides of MA-GAIL's PPOConfig (e.g. num_envs, num_steps).
+        online: overrides of the preset's :class:`OnlineConfig` (unused by MA-GAIL).
+        algo_overrides: fields of the method's config by dotted path
+            (:func:`mafis_jax.config.replace_fields`; MA-GAIL: ``ppo.num_envs``, ``bc_steps``, ...).
+        restart_on_other_data, time_limit_s: as :func:`~mafis_jax.experiment.train_method`.
     Returns:
-        (run directory, environment transitions per update and seed).
+        The :class:`~mafis_jax.experiment.Trained` run (``transitions_per_update``: env
+        transitions per update and seed).
     """
-    from mafis_jax.algos.magail import MagailConfig
     from mafis_jax.experiment import prepare_task, train_method
 
-    run_dir = Path(runs_dir) / task.replace("/", "_") / f"{method}_online"
-    prepared = prepare_task(task, profile=profile, cache_dir=run_dir, seed=run_cfg.seed)
-    algo_cfg = None
+    env_id = task if isinstance(task, str) else task.env_id
+    run_dir = online_run_dir(runs_dir, env_id, method)
+    prepared = prepare_task(task, profile=profile, cache_dir=run_dir, seed=run_cfg.seed) if isinstance(task, str) else task
     online_cfg = dataclasses.replace(prepared.preset.online, **(online or {}))
-    if method == "magail":
-        base = MagailConfig()
-        algo_cfg = dataclasses.replace(base, ppo=dataclasses.replace(base.ppo, **(magail_generator or {})))
-    trained = train_method(prepared, method, run_dir=run_dir, run_cfg=run_cfg, mode="online",
-                           online=online_cfg, algo_cfg=algo_cfg, quiet=quiet)
-    if method == "magail":
-        ppo = trained.algo_cfg.ppo
-        return run_dir, int(ppo.num_envs * ppo.num_steps)
-    return run_dir, int(online_cfg.transitions_per_update)
+    return train_method(prepared, method, run_dir=run_dir, run_cfg=run_cfg, mode="online", online=online_cfg,
+                        algo_overrides=algo_overrides, restart_on_other_data=restart_on_other_data,
+                        time_limit_s=time_limit_s, quiet=quiet)
 
 
 def read_curve(run_dir: Path, transitions_per_update: int) -> tuple[np.ndarray, np.ndarray]:

@@ -29,7 +29,7 @@ import numpy as np
 
 from envs import make
 from mafis_jax import checkpoint as ckpt
-from mafis_jax.config import OnlineConfig, RunConfig
+from mafis_jax.config import OnlineConfig, RunConfig, replace_fields
 from mafis_jax.data import load_demonstrations_with_meta, make_meta, save_demonstrations
 from mafis_jax.data.synthetic import random_policy_step, scripted_demonstrations
 from mafis_jax.evaluate import summarize, write_eval
@@ -42,6 +42,7 @@ from mafis_jax.presets import (
     load_preset,
     make_algo,
     make_explore_step,
+    method_config,
     run_config,
     task_name,
 )
@@ -127,6 +128,15 @@ class Trained:
     @property
     def finished(self) -> bool:
         return self.result.finished
+
+    @property
+    def transitions_per_update(self) -> int:
+        """Env transitions per update and seed of an online run (MA-GAIL: one MAPPO
+        iteration's rollout, envs x steps); 0 offline."""
+        if self.algo.name == "magail":
+            return int(self.algo_cfg.ppo.num_envs * self.algo_cfg.ppo.num_steps)
+        online = self.record.online
+        return 0 if online is None else int(online.transitions_per_update)
 
 
 def _relative(path: Path) -> str:
@@ -361,17 +371,22 @@ def train_method(
 
     Args:
         task: from :func:`prepare_task`.
-        method: "mafis" or "bc" (BC takes the MAFIS config's network, lr and batch).
+        method: one of :data:`~mafis_jax.presets.METHODS`.
         run_dir: the run directory (an existing run of the same record resumes).
-        run_cfg: the run (default: the task's preset profile).
-        mode: "offline", or "online" (MAFIS only; ``online`` default: the preset's).
-        algo_cfg: the MAFIS config (default: the profile's), then ``algo_overrides``.
+        run_cfg: the run (default: the task's preset profile; MA-GAIL: its updates are
+            MAPPO iterations).
+        mode: "offline", or "online" (``ONLINE_METHODS``; ``online`` default: the preset's,
+            unused by MA-GAIL, whose generator's rollout is its own config's).
+        algo_cfg: the method's config, or a MAFIS config it is derived from
+            (:func:`~mafis_jax.presets.method_config`; default: the profile's MAFIS config).
+        algo_overrides: fields of the method's config by dotted path, applied last
+            (:func:`~mafis_jax.config.replace_fields`: ``{"ppo.num_envs": 8}``).
         restart_on_other_data: delete a run directory trained on other demonstrations (by
             the recorded file sha1) instead of refusing it.
         time_limit_s: stop (checkpointed) after the chunk that passes this many seconds.
     Raises:
-        ValueError: unknown method, an offline-only method online or an online-only one offline;
-        ConfigMismatchError / NonFiniteLossError from the trainer.
+        ValueError: unknown method, an offline-only method online or an online-only one offline,
+        an override that names no field of the method's config; ConfigMismatchError / NonFiniteLossError from the trainer.
     """
     if mode not in ("offline", "online"):
         raise ValueError(f"unknown mode {mode!r}; known: offline, online")
@@ -381,7 +396,7 @@ def train_method(
         raise ValueError(f"method {method!r} is online only")
     run_dir = Path(run_dir)
     run_cfg = run_cfg or task.run_cfg
-    base = dataclasses.replace(algo_cfg or task.algo_cfg, **(algo_overrides or {}))
+    base = replace_fields(method_config(method, algo_cfg or task.algo_cfg), algo_overrides or {})
     spec = EnvSpec.from_env(task.env)
     algo, cfg = make_algo(method, base, spec, env=task.env)
     online = (online or task.preset.online) if mode == "online" else None

@@ -46,6 +46,8 @@ __all__ = [
     "MPE_EXPERT",
     "MUJOCO_EXPERT",
     "SMACV2_EXPERT",
+    "config_class",
+    "method_config",
     "make_algo",
     "run_config",
     "make_explore_step",
@@ -291,41 +293,89 @@ def expert_preset(task: str) -> tuple[str, ExpertPreset]:
 # What a preset turns into.
 
 
-def make_algo(method: str, mafis_cfg: MafisConfig, spec, env=None) -> tuple[Any, Any]:
-    """``(Algo, its config)`` for ``method`` from the (preset's) MAFIS config and the EnvSpec.
+def config_class(method: str) -> type:
+    """The config dataclass ``method`` trains with (MafisConfig, BCConfig, MifqConfig,
+    AdversarialConfig, MagailConfig).
 
-    ``"mafis"`` uses ``mafis_cfg`` as is; ``"bc"`` is the behavioural-cloning baseline with
-    the same agent network, lr, batch and gradient clip (``bc_config_from_mafis``); ``"mifq"``
-    the MIFQ baseline with the same agent network, gamma, lr, batch and clip
-    (``mifq_config_from_mafis``; discrete tasks only); ``"adversarial"`` the continuous MAFIS
-    critic trained against tanh-Gaussian actors (``adversarial_config_from_mafis``);
-    ``"magail"`` MA-GAIL with its own MAPPO generator (``MagailConfig()``, or the
-    :class:`MagailConfig` passed as ``mafis_cfg``; online only; needs ``env``, which its
-    generator steps).
+    Raises:
+        ValueError: unknown method (the message lists the known ones).
     """
     if method == "mafis":
-        return make_mafis(mafis_cfg, spec), mafis_cfg
+        return MafisConfig
     if method == "bc":
-        cfg = bc_config_from_mafis(mafis_cfg)
+        from mafis_jax.algos.bc import BCConfig
+
+        return BCConfig
+    if method == "mifq":
+        from mafis_jax.algos.mifq import MifqConfig
+
+        return MifqConfig
+    if method == "adversarial":
+        from mafis_jax.algos.adversarial import AdversarialConfig
+
+        return AdversarialConfig
+    if method == "magail":
+        from mafis_jax.algos.magail import MagailConfig
+
+        return MagailConfig
+    raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+
+
+def method_config(method: str, cfg: Any) -> Any:
+    """The config of ``method``: ``cfg`` itself when it already is one (of
+    :func:`config_class`), else derived from the (preset's) MAFIS config ``cfg``: BC and MIFQ
+    take its agent network, lr, batch and clip (``bc_config_from_mafis``,
+    ``mifq_config_from_mafis``), the adversarial update its critic
+    (``adversarial_config_from_mafis``); MA-GAIL shares nothing with it (``MagailConfig()``).
+
+    Raises:
+        ValueError: unknown method, or ``cfg`` neither the method's config nor a MafisConfig.
+    """
+    cls = config_class(method)
+    if isinstance(cfg, cls):
+        return cfg
+    if not isinstance(cfg, MafisConfig):
+        raise ValueError(f"method {method!r} takes a {cls.__name__} or a MafisConfig, got {type(cfg).__name__}")
+    if method == "bc":
+        return bc_config_from_mafis(cfg)
+    if method == "mifq":
+        from mafis_jax.algos.mifq import mifq_config_from_mafis
+
+        return mifq_config_from_mafis(cfg)
+    if method == "adversarial":
+        from mafis_jax.algos.adversarial import adversarial_config_from_mafis
+
+        return adversarial_config_from_mafis(cfg)
+    return cls()  # magail
+
+
+def make_algo(method: str, cfg: Any, spec, env=None) -> tuple[Any, Any]:
+    """``(Algo, its config)`` for ``method`` from its config or the (preset's) MAFIS config
+    (:func:`method_config`) and the EnvSpec.
+
+    ``"mafis"``; ``"bc"`` the behavioural-cloning baseline; ``"mifq"`` the MIFQ baseline
+    (discrete tasks only); ``"adversarial"`` the continuous MAFIS critic trained against
+    tanh-Gaussian actors; ``"magail"`` MA-GAIL with its own MAPPO generator (online only;
+    needs ``env``, which its generator steps).
+    """
+    cfg = method_config(method, cfg)
+    if method == "mafis":
+        return make_mafis(cfg, spec), cfg
+    if method == "bc":
         return make_bc(cfg, spec), cfg
     if method == "mifq":
-        from mafis_jax.algos.mifq import make_mifq, mifq_config_from_mafis
+        from mafis_jax.algos.mifq import make_mifq
 
-        cfg = mifq_config_from_mafis(mafis_cfg)
         return make_mifq(cfg, spec), cfg
     if method == "adversarial":
-        from mafis_jax.algos.adversarial import adversarial_config_from_mafis, make_adversarial
+        from mafis_jax.algos.adversarial import make_adversarial
 
-        cfg = adversarial_config_from_mafis(mafis_cfg)
         return make_adversarial(cfg, spec), cfg
-    if method == "magail":
-        from mafis_jax.algos.magail import MagailConfig, make_magail
+    from mafis_jax.algos.magail import make_magail
 
-        if env is None:
-            raise ValueError("make_algo('magail', ...) needs env= (its generator steps it)")
-        cfg = mafis_cfg if isinstance(mafis_cfg, MagailConfig) else MagailConfig()
-        return make_magail(cfg, env), cfg
-    raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+    if env is None:
+        raise ValueError("make_algo('magail', ...) needs env= (its generator steps it)")
+    return make_magail(cfg, env), cfg
 
 
 METHODS = ("mafis", "bc", "mifq", "adversarial", "magail")

@@ -50,6 +50,11 @@ PAPER_TABLE1 = {
 
 def algo_summary(algo_config: dict, continuous: bool) -> str:
     """One line naming a run's network and sampler sizes (a row's ``networks``)."""
+    if "ppo" in algo_config:  # MA-GAIL: a MAPPO generator and a discriminator
+        g = algo_config["ppo"]
+        s = (f"MAPPO actor/critic MLP {tuple(g['hidden'])}, discriminator MLP {tuple(algo_config['disc_hidden'])}, "
+             f"{g['num_envs']} envs x {g['num_steps']} steps per iteration")
+        return s + (f", BC warm start {algo_config['bc_steps']} steps" if algo_config.get("bc_steps") else "")
     net = algo_config.get("network", {})
     if not continuous:
         return (f"GRU {net.get('gru_hidden')}, mixer {tuple(net.get('mixer_hidden', ()))}, "

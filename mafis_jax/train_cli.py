@@ -7,7 +7,12 @@
 
 Every default comes from the task's preset (:func:`mafis_jax.presets.load_preset`); any
 field of the algorithm, run or online config can be overridden (``--algo.alpha 0.1``,
-``--run.eval-every 500``, ``mafis train --help`` lists them).
+``--run.eval-every 500``, ``mafis train --help`` lists them). ``--algo.*`` are the fields of
+the chosen method's own config (:func:`mafis_jax.presets.config_class`: ``--method mifq
+--algo.mixer linear``, ``--method magail --algo.ppo.num-envs 8 --algo.bc-steps 500``),
+whose defaults derive from the preset's MAFIS config (:func:`mafis_jax.presets.method_config`);
+``mafis train --method magail --help`` lists MA-GAIL's. A field the method's config does not
+have is refused with the list of those it has.
 """
 
 from __future__ import annotations
@@ -23,13 +28,20 @@ from typing import Literal
 import tyro
 
 from mafis_jax.checkpoint import CONFIG_FILE
-from mafis_jax.config import MafisConfig, OnlineConfig, RunConfig
+from mafis_jax.config import MafisConfig, OnlineConfig, RunConfig, field_paths
 from mafis_jax.errors import OutputExistsError, command
 from mafis_jax.experiment import SCRIPTED_FILE, prepare_task, train_method
-from mafis_jax.presets import ONLINE_METHODS, ONLINE_ONLY, load_preset, task_name
+from mafis_jax.presets import (
+    METHODS,
+    ONLINE_METHODS,
+    ONLINE_ONLY,
+    load_preset,
+    method_config,
+    task_name,
+)
 from mafis_jax.train import NonFiniteLossError
 
-__all__ = ["TrainArgs", "main"]
+__all__ = ["TrainArgs", "check_algo_options", "main"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -75,15 +87,52 @@ class TrainArgs:
     time_limit_s: float | None = None
     """Stop (checkpointed) after the chunk that passes this many seconds; rerun to resume."""
     algo: MafisConfig = MafisConfig()
-    """The algorithm's hyper-parameters (defaults: the preset's)."""
+    """The algorithm's hyper-parameters (defaults: the preset's; with another --method, that
+    method's config, e.g. MagailConfig)."""
     run: RunConfig = RunConfig()
     """The run (defaults: the preset's profile; --updates/--seeds override it)."""
     online: OnlineConfig = OnlineConfig()
     """Online mode: envs, update frequency, replay capacity, warm-up (defaults: the preset's)."""
 
 
+def _args_class(config_cls: type) -> type:
+    """TrainArgs whose ``algo`` is a ``config_cls`` (the chosen method's config), so tyro's
+    ``--algo.*`` options are that config's fields."""
+    if config_cls is MafisConfig:
+        return TrainArgs
+    cls = dataclasses.make_dataclass(
+        "TrainArgs", [("algo", config_cls, dataclasses.field(default_factory=config_cls))],
+        bases=(TrainArgs,), frozen=True, kw_only=True,
+    )
+    cls.__doc__ = TrainArgs.__doc__
+    return cls
+
+
+def check_algo_options(argv: list[str], config_cls: type, method: str) -> None:
+    """Refuse ``--algo.<path>`` options that name no field of ``config_cls``.
+
+    Raises:
+        ValueError: naming each unknown option, the method and every valid ``--algo.*`` option.
+    """
+    valid = {p.replace("_", "-") for p in field_paths(config_cls)}
+    valid |= {p.rsplit(".", k)[0] for p in valid for k in range(1, p.count(".") + 1)}  # whole nested configs
+
+    def known(path: str) -> bool:
+        head, _, last = path.rpartition(".")
+        bare = last[3:] if last.startswith("no-") else last  # tyro's --algo.x.no-flag for booleans
+        return path in valid or (head + "." if head else "") + bare in valid
+
+    bad = [a.split("=", 1)[0] for a in argv
+           if a.startswith("--algo.") and not known(a.split("=", 1)[0][len("--algo."):].replace("_", "-"))]
+    if bad:
+        options = ", ".join(f"--algo.{p.replace('_', '-')}" for p in field_paths(config_cls))
+        raise ValueError(f"{', '.join(bad)}: not a field of {config_cls.__name__} (--method {method}); "
+                         f"its options: {options}")
+
+
 def _parse(argv: list[str]) -> TrainArgs:
     pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--method", default=TrainArgs.method)
     pre.add_argument("--task", default=TrainArgs.task)
     pre.add_argument("--profile", default=TrainArgs.profile)
     pre.add_argument("--protocol", default=TrainArgs.protocol)
@@ -101,7 +150,10 @@ def _parse(argv: list[str]) -> TrainArgs:
             algo_cfg, online, known.protocol, discrete=env.num_actions is not None,
             episode_length=env.episode_length, online_mode=known.mode == "online",
         )
-    cls = TrainArgs
+    if known.method in METHODS:  # else tyro names the bad --method and its choices
+        algo_cfg = method_config(known.method, algo_cfg)
+        check_algo_options(argv, type(algo_cfg), known.method)
+    cls = _args_class(type(algo_cfg))
     return tyro.cli(
         cls,
         default=cls(

@@ -170,10 +170,11 @@ def test_mafis_train_method_adversarial_cli(tmp_path):
     env = make("mamujoco/halfcheetah_2x3", obs_mode="global")
     data = save_demonstrations(tmp_path / "demos.h5", random_demonstrations(env, jax.random.key(0), 1),
                                make_meta(env, source="random"))
-    tiny = ["--task", "mamujoco/halfcheetah_2x3", "--data", str(data), "--algo.batch-size", "8",
-            "--algo.network.critic-hidden", "8", "8", "--algo.network.mixer-hidden", "8",
-            "--run.updates-per-chunk", "2", "--run.eval-every", "0", "--run.final-eval-episodes", "1",
+    tiny = ["--task", "mamujoco/halfcheetah_2x3", "--data", str(data), "--algo.critic.batch-size", "8",
+            "--algo.critic.network.critic-hidden", "8", "8", "--algo.critic.network.mixer-hidden", "8",
+            "--algo.actor-hidden", "8", "8", "--run.updates-per-chunk", "2", "--run.eval-every", "0", "--run.final-eval-episodes", "1",
             "--updates", "2", "--quiet"]
     assert cli.main(["train", "--method", "adversarial", "--out", str(tmp_path / "a"), *tiny]) == 0
     assert read_config(tmp_path / "a")["algo"] == "adversarial"
-    assert read_config(tmp_path / "a")["algo_config"]["actor_hidden"] == [8, 8]
+    saved = read_config(tmp_path / "a")["algo_config"]
+    assert saved["actor_hidden"] == [8, 8] and saved["critic"]["network"]["critic_hidden"] == [8, 8]

@@ -270,3 +270,27 @@ def test_train_refuses_a_directory_that_is_not_a_run(tmp_path, spread_data_file,
     assert _train(spread_data_file, out, "--updates", "2") == 2
     _one_line(capsys.readouterr().err, "OutputExistsError", str(out), "--overwrite")
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]  # nothing written into it
+
+
+def test_algo_options_are_the_chosen_methods_config(capsys):
+    """`--algo.*` parses into the method's own config (defaults derived from the preset), and a
+    field it lacks is refused in one line that lists the valid options."""
+    from mafis_jax.algos.magail import MagailConfig
+    from mafis_jax.algos.mifq import MifqConfig
+    from mafis_jax.presets import load_preset
+    from mafis_jax.train_cli import _parse
+
+    args = _parse(["--method", "magail", "--algo.ppo.num-envs", "8", "--algo.bc-steps", "5", "--algo.no-normalize-obs"])
+    assert isinstance(args.algo, MagailConfig)
+    assert (args.algo.ppo.num_envs, args.algo.bc_steps, args.algo.normalize_obs) == (8, 5, False)
+    args = _parse(["--method", "mifq", "--algo.mixer", "linear", "--algo.alpha", "0.3"])
+    quick, _ = load_preset("mpe/simple_spread").profile("quick")
+    assert isinstance(args.algo, MifqConfig) and (args.algo.mixer, args.algo.alpha) == ("linear", 0.3)
+    assert args.algo.network == quick.network  # the rest from the preset's MAFIS config
+    assert _parse(["--algo.alpha", "0.1"]).algo.alpha == 0.1  # MAFIS as before
+    assert cli.main(["train", "--method", "magail", "--mode", "online", "--algo.alpha", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert "--algo.alpha: not a field of MagailConfig (--method magail)" in err
+    assert "--algo.disc-lr" in err and "--algo.ppo.num-envs" in err and "--algo.bc-steps" in err
+    assert cli.main(["train", "--method", "bc", "--algo.sgld.num-steps=3"]) == 2
+    assert "--algo.sgld.num-steps: not a field of BCConfig (--method bc)" in capsys.readouterr().err

@@ -4,6 +4,8 @@ load_policy and `mafis train --method magail --mode online`.
 * One-step matrix game: after a few MA-GAIL iterations the discriminator rewards the expert's
   joint action above the others and the generator's mode action is the expert's.
 * Continuous bandit: the trainer runs MA-GAIL through run_training; load_policy acts as the Algo.
+* BC warm start (both probes): the actor's log-likelihood of the expert's actions rises and its
+  mode action becomes the expert's; off, init is unchanged.
 """
 
 import dataclasses
@@ -90,11 +92,61 @@ def test_continuous_trainer_and_load_policy(tmp_path):
     assert policy.info["algo"] == "magail"
 
 
+@pytest.mark.parametrize("env_cls", [MatrixGame, ContinuousBandit])
+def test_bc_warm_start_raises_the_expert_log_likelihood(env_cls):
+    """``bc_steps`` > 0: init's actor gives the demonstrations' actions a higher log-likelihood
+    (from the actor's own log_prob, summed over agents), and its mode action moves to the
+    expert's; ``bc_steps`` = 0 leaves init exactly as it was (no extra key is drawn)."""
+    from mafis_jax.experts.mappo import make_mappo_model
+
+    env = env_cls()
+    demos, _ = rollout(env, env.expert_step, (), None, jax.random.key(0), 32)
+    key = jax.random.key(1)
+    cold = make_magail(_cfg(), env).init(key, demos)
+    warm_cfg = dataclasses.replace(_cfg(), bc_steps=100, bc_batch_size=32, bc_lr=1e-2)
+    warm_algo = make_magail(warm_cfg, env)
+    warm = warm_algo.init(key, demos)
+    # the PPO optimizer, critic and discriminator start as without the warm start
+    jax.tree.map(np.testing.assert_array_equal, (cold.ppo.critic, cold.ppo.opt_state, cold.disc),
+                 (warm.ppo.critic, warm.ppo.opt_state, warm.disc))
+    obs = demos.obs[:, 0]  # [E, 2, C]: one step per episode
+    act = demos.actions[:, 0]
+    if env.is_discrete:
+        model = make_mappo_model(env, (32,))
+        log_prob = lambda actor: jax.vmap(model.log_prob, in_axes=(None, 0, None, None, 0))(
+            actor, obs, None, jnp.asarray(env.avail), act)[0]
+    else:
+        def log_prob(actor):  # the diagonal Gaussian's log density, written out
+            x = jnp.concatenate([obs, jnp.broadcast_to(jnp.eye(2), (obs.shape[0], 2, 2))], -1)
+            p = actor["params"]
+            h = jnp.tanh(x @ p["Dense_0"]["kernel"] + p["Dense_0"]["bias"])
+            mean = h @ p["Dense_1"]["kernel"] + p["Dense_1"]["bias"]
+            std = jnp.exp(p["log_std"])
+            return jnp.sum(-0.5 * ((act - mean) / std) ** 2 - jnp.log(std) - 0.5 * np.log(2 * np.pi), -1)
+    ll_cold = float(jnp.mean(jnp.sum(log_prob(cold.ppo.actor), -1)))
+    ll_warm = float(jnp.mean(jnp.sum(log_prob(warm.ppo.actor), -1)))
+    assert ll_warm > ll_cold + 1.0, (ll_cold, ll_warm)
+    diag = warm_algo.diagnostics(warm, demos)
+    np.testing.assert_allclose(float(diag["expert_log_likelihood"]) * 2, ll_warm, rtol=1e-4, atol=1e-4)
+    params = warm_algo.policy_params(warm)
+    for e in range(4):
+        _, a = warm_algo.policy_step(params, None, (), obs[e], None, jnp.asarray(True))
+        if env.is_discrete:
+            np.testing.assert_array_equal(a, act[e])
+        else:
+            np.testing.assert_allclose(a, act[e], atol=0.1)
+    off = make_magail(dataclasses.replace(_cfg(), bc_steps=0), env).init(key, demos)
+    raw = lambda x: jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x
+    jax.tree.map(lambda a, b: np.testing.assert_array_equal(raw(a), raw(b)), off, cold)
+
+
 def test_config_roundtrip_and_errors():
     cfg = _cfg()
     assert magail_config_from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ValueError, match="unknown keys"):
         magail_config_from_dict({**cfg.to_dict(), "alpha": 1.0})
+    with pytest.raises(ValueError, match="bc_steps must be >= 0"):
+        MagailConfig(bc_steps=-1)
     with pytest.raises(ValueError, match="teacher"):
         MagailConfig(ppo=dataclasses.replace(GENERATOR, teacher="heuristic", kickstart_updates=1))
 

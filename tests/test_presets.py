@@ -54,3 +54,38 @@ def test_expert_presets_cover_every_task_with_an_expert_trainer():
 def test_make_algo_unknown_method():
     with pytest.raises(ValueError, match="unknown method 'gail'"):
         presets.make_algo("gail", None, None)
+
+
+def test_method_config_derives_from_mafis_or_passes_the_methods_own():
+    from mafis_jax.algos.adversarial import AdversarialConfig
+    from mafis_jax.algos.bc import BCConfig
+    from mafis_jax.algos.magail import MagailConfig
+    from mafis_jax.algos.mifq import MifqConfig
+
+    mafis, _ = presets.load_preset("mpe/simple_spread").profile("quick")
+    bc = presets.method_config("bc", mafis)
+    assert isinstance(bc, BCConfig) and (bc.network, bc.lr, bc.batch_size) == (mafis.network, mafis.lr, mafis.batch_size)
+    mifq = presets.method_config("mifq", mafis)
+    assert isinstance(mifq, MifqConfig) and mifq.network == mafis.network and mifq.alpha == 0.5  # its own alpha
+    assert presets.method_config("magail", mafis) == MagailConfig()
+    assert isinstance(presets.method_config("adversarial", mafis), AdversarialConfig)
+    own = MifqConfig(mixer="linear")
+    assert presets.method_config("mifq", own) is own and presets.method_config("mafis", mafis) is mafis
+    with pytest.raises(ValueError, match="method 'bc' takes a BCConfig or a MafisConfig, got MifqConfig"):
+        presets.method_config("bc", own)
+
+
+def test_replace_fields_by_dotted_path_and_unknown_fields_named():
+    from mafis_jax.algos.magail import MagailConfig
+    from mafis_jax.config import MafisConfig, field_paths, replace_fields
+
+    cfg = MagailConfig()
+    new = replace_fields(cfg, {"ppo.num-envs": 8, "ppo.hidden": (16,), "bc_steps": 5})
+    assert (new.ppo.num_envs, new.ppo.hidden, new.bc_steps) == (8, (16,), 5)
+    assert new.ppo.num_steps == cfg.ppo.num_steps and new.disc_lr == cfg.disc_lr  # the rest kept
+    assert replace_fields(cfg, {}) == cfg
+    assert "network.gru_hidden" in field_paths(MafisConfig) and "sgld.num_steps" in field_paths(MafisConfig)
+    with pytest.raises(ValueError, match=r"MagailConfig has no field 'alpha', 'ppo.bogus'; its fields: ppo.num_envs, .*bc_lr"):
+        replace_fields(cfg, {"alpha": 0.1, "ppo.bogus": 1, "disc_lr": 1e-3})
+    with pytest.raises(ValueError, match="bc_steps must be >= 0"):  # the config's own checks still run
+        replace_fields(cfg, {"bc_steps": -1})

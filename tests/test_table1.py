@@ -177,3 +177,78 @@ def test_online_table_names_the_method_and_the_paper_number_only_for_mafis():
     mafis = next(x for x in lines if x.startswith("| mpe/simple_spread | mafis |"))
     mifq = next(x for x in lines if x.startswith("| mpe/simple_spread | mifq |"))
     assert "| yes | -17.84 |" in mafis and "| **no** | - |" in mifq
+
+
+def test_magail_rows_in_the_online_table_say_there_is_no_offline_counterpart():
+    tp = {"env_steps_per_second_all_seeds": 100.0, "updates_per_second_all_seeds": 20.0}
+    row = dict(task="mpe/simple_spread", method="magail", episodes=10, updates=200, env_steps_per_seed=80000,
+               return_mean=-30.0, return_std=2.0, return24_mean=-29.0, normalized_mean=-0.2, normalized_std=0.1,
+               throughput=tp, device="cpu", offline_at_equal_updates=None,
+               generator={"num_envs": 16, "num_steps": 25})
+    line = next(x for x in online.markdown([row], {}).splitlines() if x.startswith("| mpe/simple_spread | magail |"))
+    cells = [c.strip() for c in line.split("|")[1:-1]]
+    assert cells[3:5] == ["200 iterations of 16 x 25", "80000"]
+    assert cells[7:10] == ["-", "-", "-"]  # offline @ equal updates, online >= offline, paper online
+
+
+def test_magail_budget_and_the_options_it_refuses():
+    from mafis_jax.experiment import prepare_task
+
+    task = prepare_task("mpe/simple_spread")  # the shipped data; no training
+    run = online.magail_budget(online.OnlineArgs(method="magail"), task)
+    # as many env steps per seed as the preset's online MAFIS run: 3000 updates x 5 / (16 x 25)
+    assert (run.num_updates, run.eval_every, run.updates_per_chunk, run.num_seeds) == (37, 3, 3, 5)
+    run = online.magail_budget(online.OnlineArgs(method="magail", updates=200, eval_every=20, magail_envs=8), task)
+    assert (run.num_updates, run.eval_every, run.updates_per_chunk) == (200, 20, 20)
+    with pytest.raises(ValueError, match="--chi2, --protocol set MAFIS's online loop and choices; MA-GAIL has its own"):
+        online.main(["--method", "magail", "--chi2", "0.5", "--protocol", "authors"])
+
+
+@pytest.mark.slow
+def test_magail_online_rows_end_to_end(tmp_path, capsys):
+    """online.py --method magail on simple_spread (random demonstrations, 2 tiny iterations):
+    its row beside another method's, the budget stated, no offline row, the seed-0 run that
+    load_policy opens, and a rerun that finds the row done."""
+    import jax
+
+    from envs import make
+    from mafis_jax import load_policy
+    from mafis_jax.data import make_meta, save_demonstrations
+    from mafis_jax.data.synthetic import random_demonstrations
+
+    task, name = "mpe/simple_spread", "mpe_simple_spread"
+    env = make(task)
+    (tmp_path / "data").mkdir()
+    save_demonstrations(tmp_path / "data" / f"{name}.h5", random_demonstrations(env, jax.random.key(0), 4),
+                        make_meta(env, source="random stand-in"))
+    results = tmp_path / "results"
+    results.mkdir()
+    tp = {"env_steps_per_second_all_seeds": 1.0, "updates_per_second_all_seeds": 1.0}
+    other = dict(task=task, method="mafis", episodes=10, seeds=2, updates=3, env_steps_per_seed=15, return_mean=-20.0,
+                 return_std=1.0, return24_mean=-19.0, normalized_mean=0.1, normalized_std=0.1, throughput=tp,
+                 device="cpu", offline_at_equal_updates=None)
+    (results / "table1_online.json").write_text(json.dumps({"rows": [other]}))
+    argv = ["--method", "magail", "--tasks", task, "--data-dir", str(tmp_path / "data"), "--updates", "2",
+            "--seeds", "2", "--magail-envs", "2", "--magail-steps", "5", "--eval-every", "1", "--curve-episodes", "1",
+            "--final-episodes", "10", "--random-episodes", "2", "--results-dir", str(results),
+            "--runs-dir", str(tmp_path / "on"), "--offline-runs-dir", str(tmp_path / "t1"),
+            "--checkpoints-dir", str(tmp_path / "ck"), "--quiet"]
+    assert online.main(argv) == 0
+    rows = json.loads((results / "table1_online.json").read_text())["rows"]
+    assert [r["method"] for r in rows] == ["mafis", "magail"]  # the other method's row kept
+    row = rows[1]
+    assert (row["mode"], row["updates"], row["iterations"], row["env_steps_per_seed"]) == ("online", 2, 2, 2 * 2 * 5)
+    assert row["budget"] == "2 MAPPO iterations x 2 envs x 5 steps = 20 env steps per seed"
+    assert row["offline_at_equal_updates"] is None and "online only" in row["offline_note"]
+    assert row["generator"]["num_envs"] == 2 and row["bc_warm_start_steps"] == 0 and row["seeds"] == 2
+    assert (tmp_path / "on" / name / "magail_online" / "config.json").is_file()
+    assert (results / f"table1_online_{name}_magail.png").is_file()
+    policy = load_policy(tmp_path / "ck" / "magail_online" / name)
+    assert policy.act(jax.random.key(1), jax.numpy.zeros((env.num_agents, env.obs_size))).shape == (env.num_agents,)
+    capsys.readouterr()
+    assert online.main(argv) == 0
+    assert "magail: done" in capsys.readouterr().out
+    from mafis_jax.runs import ConfigMismatchError
+
+    with pytest.raises(ConfigMismatchError, match="algo_config"):  # another config: not the row that is there
+        online.main([*argv, "--magail-bc-steps", "3"])

@@ -22,7 +22,13 @@ One MA-GAIL update = one MAPPO iteration: a rollout of ``ppo.num_envs`` x ``ppo.
 steps, one discriminator step, then MAPPO's epochs on the rollout with the learned reward.
 It runs through :func:`mafis_jax.train.run_training` with :func:`make_program` (the same
 host loop, evaluation, checkpoints and ``load_policy`` as every method); evaluation executes
-each agent's mode action. Not implemented: the optional BC warm start of the generator.
+each agent's mode action.
+
+Optional behaviour-cloning warm start (``bc_steps`` > 0; off by default): before the first
+iteration the generator's actor takes ``bc_steps`` Adam steps on -mean log pi(a_i | o_i) over
+uniformly drawn demonstration transitions (its own optimizer: the PPO optimizer, the critic
+and the discriminator start as without it). It is part of ``init``, so a resumed run never
+repeats it. A continuous actor's log std is fitted too (maximum likelihood narrows it).
 """
 
 from __future__ import annotations
@@ -78,6 +84,13 @@ class MagailConfig:
     """Coefficient of the discriminator's gradient penalty (0 = off)."""
     normalize_obs: bool = True
     """Z-score the discriminator's observations with the demonstrations' statistics."""
+    bc_steps: int = 0
+    """Behaviour-cloning warm start: Adam steps of the generator's actor on the negative
+    log-likelihood of the demonstrations' actions before adversarial training (0 = off)."""
+    bc_batch_size: int = 256
+    """Demonstration transitions per warm-start step (drawn uniformly with replacement)."""
+    bc_lr: float = 1e-3
+    """Adam learning rate of the warm start."""
 
     def __post_init__(self):
         if not self.disc_hidden or min(self.disc_hidden) < 1:
@@ -86,6 +99,12 @@ class MagailConfig:
             raise ValueError(f"MagailConfig.disc_lr must be > 0, got {self.disc_lr}")
         if self.grad_penalty < 0:
             raise ValueError(f"MagailConfig.grad_penalty must be >= 0, got {self.grad_penalty}")
+        if self.bc_steps < 0:
+            raise ValueError(f"MagailConfig.bc_steps must be >= 0, got {self.bc_steps}")
+        if self.bc_batch_size < 1:
+            raise ValueError(f"MagailConfig.bc_batch_size must be >= 1, got {self.bc_batch_size}")
+        if self.bc_lr <= 0:
+            raise ValueError(f"MagailConfig.bc_lr must be > 0, got {self.bc_lr}")
         if self.ppo.teacher:
             raise ValueError("MagailConfig.ppo.teacher must be empty (the generator learns from D only)")
 
@@ -206,14 +225,52 @@ def _parts(cfg: MagailConfig, env):
         a = jax.nn.one_hot(actions.astype(jnp.int32), spec.num_actions) if spec.is_discrete else actions
         return jnp.concatenate([x, ids, a.astype(x.dtype)], axis=-1)
 
+    def expert_pairs(generator: Learner, demos: Any, e: jax.Array, t: jax.Array):
+        """Demonstration steps (e[i], t[i]), i32[M] each, as the actor reads them (its running
+        input statistics applied when ``ppo.normalize_obs``): (obs f32[M, n, o], gs f32[M, s],
+        avail bool[M, n, A] | None, actions i32[M, n] | f32[M, n, d])."""
+        obs, gs = demos.obs[e, t], demos.global_state[e, t]
+        if cfg.ppo.normalize_obs:
+            obs, gs = generator.obs_norm(obs), generator.gs_norm(gs)
+        av = getattr(demos, "avail_actions", None)
+        avail = av[e, t] if spec.is_discrete and av is not None else None
+        act = demos.actions[e, t]
+        return obs, gs, avail, (act.astype(jnp.int32) if spec.is_discrete else act.astype(jnp.float32))
+
+    def expert_log_likelihood(actor, pairs) -> jax.Array:
+        """log pi(a_i | o_i) of the expert's actions in ``pairs``, f32[M, k]."""
+        obs, gs, avail, act = pairs
+        return jax.vmap(model.log_prob, in_axes=(None, 0, 0, 0, 0))(actor, obs, gs, avail, act)[0]
+
+    def bc_warm_start(generator: Learner, key: jax.Array, demos: Any) -> Learner:
+        """``cfg.bc_steps`` Adam steps of the actor on -mean log pi(a | o) of demonstration pairs."""
+        E, T = demos.mask.shape
+        p = demos.mask.reshape(-1).astype(jnp.float32)
+        p = p / jnp.maximum(p.sum(), 1.0)
+        bc_tx = optax.adam(cfg.bc_lr)
+
+        def step(carry, i):
+            actor, opt = carry
+            flat = jax.random.choice(jax.random.fold_in(key, i), E * T, (cfg.bc_batch_size,), p=p)
+            pairs = expert_pairs(generator, demos, flat // T, flat % T)
+            grads = jax.grad(lambda a: -jnp.mean(expert_log_likelihood(a, pairs)))(actor)
+            updates, opt = bc_tx.update(grads, opt, actor)
+            return (optax.apply_updates(actor, updates), opt), None
+
+        (actor, _), _ = jax.lax.scan(step, (generator.actor, bc_tx.init(generator.actor)), jnp.arange(cfg.bc_steps))
+        return generator.replace(actor=actor)
+
     def init_learner(key: jax.Array, demos: Any) -> tuple[MagailLearner, EnvCarry]:
         common.check_demos(demos, spec)
         key_ppo, key_disc = jax.random.split(key)
         state = ppo.init(key_ppo)
+        generator = state.learner
+        if cfg.bc_steps > 0:  # static; its own key, so a run without it is unchanged
+            generator = bc_warm_start(generator, jax.random.fold_in(key, 0xBC), demos)
         norm = common.norm_stats(demos, spec, cfg.normalize_obs, False)
         x = disc_inputs(norm, demos.obs[0, :1], demos.actions[0, :1])
         disc = disc_net.init(key_disc, x)
-        learner = MagailLearner(ppo=state.learner, disc=disc, disc_opt=tx.init(disc), norm=norm,
+        learner = MagailLearner(ppo=generator, disc=disc, disc_opt=tx.init(disc), norm=norm,
                                 step=jnp.zeros((), jnp.int32))
         return learner, state.envs
 
@@ -268,10 +325,16 @@ def _parts(cfg: MagailConfig, env):
         return ppo.policy_step(params, key, carry, obs, avail_actions, first)
 
     def diagnostics(state: MagailLearner, demos: Any) -> dict[str, jax.Array]:
-        """Mean learned reward of the expert's own pairs, and (discrete) mode-action agreement."""
-        batch = common.strided_transitions(demos, 1024)
+        """Mean learned reward of the expert's own pairs, the actor's mean log-likelihood of the
+        expert's actions (per agent), and (discrete) mode-action agreement."""
+        E, T = demos.mask.shape
+        flat = jnp.linspace(0, E * T - 1, min(E * T, 1024)).astype(jnp.int32)  # evenly strided steps
+        e, t = flat // T, flat % T
+        batch = common.transitions(demos, e, t)
         r = reward(state, batch.obs, batch.actions)
-        out = {"expert_learned_reward": losses.masked_mean(r, batch.mask[:, None])}
+        logp = expert_log_likelihood(state.ppo.actor, expert_pairs(state.ppo, demos, e, t))
+        out = {"expert_learned_reward": losses.masked_mean(r, batch.mask[:, None]),
+               "expert_log_likelihood": losses.masked_mean(logp, batch.mask[:, None])}
         if spec.is_discrete:
             params = ppo.policy_params(state.ppo)
             act = jax.vmap(lambda o: policy_step(params, None, (), o, None, jnp.asarray(True))[1])(batch.obs)
