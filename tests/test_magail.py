@@ -23,7 +23,7 @@ from mafis_jax.algos.magail import (
     make_magail,
     make_program,
 )
-from mafis_jax.config import RunConfig
+from mafis_jax.config import OnlineConfig, RunConfig
 from mafis_jax.policy import LOADERS, load_policy
 from mafis_jax.rollout import rollout
 from mafis_jax.types import EnvSpec
@@ -44,7 +44,8 @@ def _train(env, cfg, tmp_path, updates, seeds=1):
     run_cfg = RunConfig(num_updates=updates, num_seeds=seeds, updates_per_chunk=updates, eval_every=0,
                         eval_episodes=0, final_eval_episodes=4)
     config = {"algo": algo.name, "env_id": env.id, "env_options": {}, "algo_config": cfg.to_dict(),
-              "spec": spec.to_dict(), "version": "test", "mode": "online"}
+              "spec": spec.to_dict(), "version": "test", "mode": "online",
+              "online": dataclasses.asdict(OnlineConfig())}  # a record's online config (unused by MA-GAIL)
     result = run_training(run_cfg, algo, demos, tmp_path, config=config, env=env, quiet=True,
                           program=make_program(cfg, env))
     return algo, demos, result
