@@ -201,7 +201,14 @@ def main(argv: list[str] | None = None) -> int:
         f"{run_cfg.num_seeds} seed(s), {demos.num_episodes} demonstration episodes from "
         f"{task.source['path']} -> {run_dir}"
     )
-    if args.mode == "online":
+    if args.method == "magail":
+        g = args.algo.ppo
+        print(
+            f"MA-GAIL: {g.num_envs} env(s) x {g.num_steps} steps per iteration "
+            f"({run_cfg.num_updates * g.num_envs * g.num_steps} env steps per seed), "
+            f"BC warm start {args.algo.bc_steps} steps"
+        )
+    elif args.mode == "online":
         o = args.online
         print(
             f"online: {o.num_envs} env(s) x {o.env_steps_per_update} steps per update "

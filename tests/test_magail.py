@@ -5,7 +5,7 @@ load_policy and `mafis train --method magail --mode online`.
   joint action above the others and the generator's mode action is the expert's.
 * Continuous bandit: the trainer runs MA-GAIL through run_training; load_policy acts as the Algo.
 * BC warm start (both probes): the actor's log-likelihood of the expert's actions rises and its
-  mode action becomes the expert's; off, init is unchanged.
+  mode action becomes the expert's; the program applies it at update 0 only.
 """
 
 import dataclasses
@@ -22,6 +22,7 @@ from mafis_jax.algos.magail import (
     magail_config_from_dict,
     make_magail,
     make_program,
+    make_warm_start,
 )
 from mafis_jax.config import OnlineConfig, RunConfig
 from mafis_jax.policy import LOADERS, load_policy
@@ -95,19 +96,19 @@ def test_continuous_trainer_and_load_policy(tmp_path):
 
 @pytest.mark.parametrize("env_cls", [MatrixGame, ContinuousBandit])
 def test_bc_warm_start_raises_the_expert_log_likelihood(env_cls):
-    """``bc_steps`` > 0: init's actor gives the demonstrations' actions a higher log-likelihood
-    (from the actor's own log_prob, summed over agents), and its mode action moves to the
-    expert's; ``bc_steps`` = 0 leaves init exactly as it was (no extra key is drawn)."""
+    """``bc_steps`` > 0: the warm-started actor gives the demonstrations' actions a higher
+    log-likelihood (from the actor's own log density, summed over agents) and its mode action
+    moves to the expert's; critic, PPO optimizer and discriminator stay as init made them;
+    ``bc_steps`` = 0 is the identity."""
     from mafis_jax.experts.mappo import make_mappo_model
 
     env = env_cls()
     demos, _ = rollout(env, env.expert_step, (), None, jax.random.key(0), 32)
     key = jax.random.key(1)
-    cold = make_magail(_cfg(), env).init(key, demos)
+    algo = make_magail(_cfg(), env)
+    cold = algo.init(key, demos)
     warm_cfg = dataclasses.replace(_cfg(), bc_steps=100, bc_batch_size=32, bc_lr=1e-2)
-    warm_algo = make_magail(warm_cfg, env)
-    warm = warm_algo.init(key, demos)
-    # the PPO optimizer, critic and discriminator start as without the warm start
+    warm = make_warm_start(warm_cfg, env)(cold, jax.random.key(2), demos)
     jax.tree.map(np.testing.assert_array_equal, (cold.ppo.critic, cold.ppo.opt_state, cold.disc),
                  (warm.ppo.critic, warm.ppo.opt_state, warm.disc))
     obs = demos.obs[:, 0]  # [E, 2, C]: one step per episode
@@ -127,18 +128,34 @@ def test_bc_warm_start_raises_the_expert_log_likelihood(env_cls):
     ll_cold = float(jnp.mean(jnp.sum(log_prob(cold.ppo.actor), -1)))
     ll_warm = float(jnp.mean(jnp.sum(log_prob(warm.ppo.actor), -1)))
     assert ll_warm > ll_cold + 1.0, (ll_cold, ll_warm)
-    diag = warm_algo.diagnostics(warm, demos)
+    diag = algo.diagnostics(warm, demos)
     np.testing.assert_allclose(float(diag["expert_log_likelihood"]) * 2, ll_warm, rtol=1e-4, atol=1e-4)
-    params = warm_algo.policy_params(warm)
+    params = algo.policy_params(warm)
     for e in range(4):
-        _, a = warm_algo.policy_step(params, None, (), obs[e], None, jnp.asarray(True))
+        _, a = algo.policy_step(params, None, (), obs[e], None, jnp.asarray(True))
         if env.is_discrete:
             np.testing.assert_array_equal(a, act[e])
         else:
             np.testing.assert_allclose(a, act[e], atol=0.1)
-    off = make_magail(dataclasses.replace(_cfg(), bc_steps=0), env).init(key, demos)
+    off = make_warm_start(_cfg(), env)(cold, jax.random.key(2), demos)
+    assert off is cold
+
+
+def test_the_program_warm_starts_at_update_0_only():
+    """make_program: init does not depend on ``bc_steps``; a chunk from update 0 applies the
+    warm start, a chunk resumed at update 1 does not (the same result as without it)."""
+    env = MatrixGame()
+    demos, _ = rollout(env, env.expert_step, (), None, jax.random.key(0), 16)
+    key = jax.random.key(3)
+    plain, bc = _cfg(), dataclasses.replace(_cfg(), bc_steps=20, bc_batch_size=16, bc_lr=1e-2)
+    start = make_program(plain, env).init(key, demos)
     raw = lambda x: jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x
-    jax.tree.map(lambda a, b: np.testing.assert_array_equal(raw(a), raw(b)), off, cold)
+    same = lambda a, b: jax.tree.map(lambda x, y: np.testing.assert_array_equal(raw(x), raw(y)), a, b)
+    same(make_program(bc, env).init(key, demos), start)
+    run = lambda cfg, u: make_program(cfg, env).make_chunk(1)(start, key, u, demos)[0].learner.ppo.actor
+    same(run(bc, 1), run(plain, 1))
+    diff = jax.tree.map(lambda x, y: float(jnp.max(jnp.abs(x - y))), run(bc, 0), run(plain, 0))
+    assert max(jax.tree.leaves(diff)) > 1e-3
 
 
 def test_config_roundtrip_and_errors():

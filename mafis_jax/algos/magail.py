@@ -27,8 +27,12 @@ each agent's mode action.
 Optional behaviour-cloning warm start (``bc_steps`` > 0; off by default): before the first
 iteration the generator's actor takes ``bc_steps`` Adam steps on -mean log pi(a_i | o_i) over
 uniformly drawn demonstration transitions (its own optimizer: the PPO optimizer, the critic
-and the discriminator start as without it). It is part of ``init``, so a resumed run never
-repeats it. A continuous actor's log std is fitted too (maximum likelihood narrows it).
+and the discriminator start as without it; :func:`make_warm_start`). It runs inside the
+compiled chunk at update 0 (a branch on the global update index), not in ``init``: run beside
+the generator's orthogonal initializers (a batched LAPACK QR per layer when seeds are vmapped)
+it made XLA:CPU deadlock on a 2-thread pool, two QR kernels each waiting for the other's
+threads. A resumed run never repeats it; a continuous actor's log std is fitted too (maximum
+likelihood narrows it).
 """
 
 from __future__ import annotations
@@ -58,6 +62,7 @@ __all__ = [
     "Discriminator",
     "make_magail",
     "make_program",
+    "make_warm_start",
     "magail_config_from_dict",
     "load_policy",
 ]
@@ -260,17 +265,20 @@ def _parts(cfg: MagailConfig, env):
         (actor, _), _ = jax.lax.scan(step, (generator.actor, bc_tx.init(generator.actor)), jnp.arange(cfg.bc_steps))
         return generator.replace(actor=actor)
 
+    def warm_start(learner: MagailLearner, key: jax.Array, demos: Any) -> MagailLearner:
+        """The BC warm start of the generator's actor (``cfg.bc_steps`` steps; none when 0)."""
+        if cfg.bc_steps == 0:  # static
+            return learner
+        return learner.replace(ppo=bc_warm_start(learner.ppo, key, demos))
+
     def init_learner(key: jax.Array, demos: Any) -> tuple[MagailLearner, EnvCarry]:
         common.check_demos(demos, spec)
         key_ppo, key_disc = jax.random.split(key)
         state = ppo.init(key_ppo)
-        generator = state.learner
-        if cfg.bc_steps > 0:  # static; its own key, so a run without it is unchanged
-            generator = bc_warm_start(generator, jax.random.fold_in(key, 0xBC), demos)
         norm = common.norm_stats(demos, spec, cfg.normalize_obs, False)
         x = disc_inputs(norm, demos.obs[0, :1], demos.actions[0, :1])
         disc = disc_net.init(key_disc, x)
-        learner = MagailLearner(ppo=generator, disc=disc, disc_opt=tx.init(disc), norm=norm,
+        learner = MagailLearner(ppo=state.learner, disc=disc, disc_opt=tx.init(disc), norm=norm,
                                 step=jnp.zeros((), jnp.int32))
         return learner, state.envs
 
@@ -351,7 +359,15 @@ def _parts(cfg: MagailConfig, env):
         init_carry=lambda: (),
         diagnostics=diagnostics,
         policy_params=lambda state: ppo.policy_params(state.ppo),
-    ), init_learner, iteration
+    ), init_learner, iteration, warm_start
+
+
+def make_warm_start(cfg: MagailConfig, env):
+    """``warm_start(learner, key, demos) -> learner``: ``cfg.bc_steps`` Adam steps of the
+    generator's actor on -mean log pi(a_i | o_i) over uniformly drawn demonstration pairs (its
+    own optimizer; critic, PPO optimizer and discriminator untouched); the identity when
+    ``cfg.bc_steps`` is 0. :func:`make_program` runs it before the first iteration."""
+    return _parts(cfg, env)[3]
 
 
 def make_program(cfg: MagailConfig, env):
@@ -360,7 +376,7 @@ def make_program(cfg: MagailConfig, env):
     (the generator's own key chain lives in its learner, so chunking never changes a run)."""
     from mafis_jax.train import TrainProgram
 
-    _, init_learner, iteration = _parts(cfg, env)
+    _, init_learner, iteration, warm_start = _parts(cfg, env)
 
     def init(key_init, data):
         learner, envs = init_learner(key_init, data)
@@ -369,7 +385,12 @@ def make_program(cfg: MagailConfig, env):
     def make_chunk(num_updates: int):
         def chunk(carry: MagailCarry, key_train, start, data):
             def body(carry, u):
-                learner, envs, metrics = iteration(carry.learner, carry.envs, jax.random.fold_in(key_train, u), data)
+                key = jax.random.fold_in(key_train, u)
+                learner = carry.learner
+                if cfg.bc_steps > 0:  # static; u is not batched over seeds, so this stays a branch
+                    learner = jax.lax.cond(u == 0, lambda x: warm_start(x, jax.random.fold_in(key, 0xBC), data),
+                                           lambda x: x, learner)
+                learner, envs, metrics = iteration(learner, carry.envs, key, data)
                 return MagailCarry(learner=learner, envs=envs), metrics
 
             steps = jnp.asarray(start, jnp.int32) + jnp.arange(num_updates, dtype=jnp.int32)
