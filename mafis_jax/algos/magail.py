@@ -28,11 +28,11 @@ Optional behaviour-cloning warm start (``bc_steps`` > 0; off by default): before
 iteration the generator's actor takes ``bc_steps`` Adam steps on -mean log pi(a_i | o_i) over
 uniformly drawn demonstration transitions (its own optimizer: the PPO optimizer, the critic
 and the discriminator start as without it; :func:`make_warm_start`). It runs inside the
-compiled chunk at update 0 (a branch on the global update index), not in ``init``: run beside
-the generator's orthogonal initializers (a batched LAPACK QR per layer when seeds are vmapped)
-it made XLA:CPU deadlock on a 2-thread pool, two QR kernels each waiting for the other's
-threads. A resumed run never repeats it; a continuous actor's log std is fitted too (maximum
-likelihood narrows it).
+compiled chunk at update 0 (a branch on the global update index), not in ``init``, where it
+would run beside the generator's orthogonal initializers (a batched LAPACK QR per layer when
+seeds are vmapped); that program deadlocks XLA:CPU (jaxlib 0.10.2) on a 2-thread pool, two QR
+kernels each waiting for threads the other holds. A resumed run never repeats it; a continuous
+actor's log std is fitted too (maximum likelihood narrows it).
 """
 
 from __future__ import annotations
