@@ -22,7 +22,17 @@ One MA-GAIL update = one MAPPO iteration: a rollout of ``ppo.num_envs`` x ``ppo.
 steps, one discriminator step, then MAPPO's epochs on the rollout with the learned reward.
 It runs through :func:`mafis_jax.train.run_training` with :func:`make_program` (the same
 host loop, evaluation, checkpoints and ``load_policy`` as every method); evaluation executes
-each agent's mode action. Not implemented: the optional BC warm start of the generator.
+each agent's mode action.
+
+Optional behaviour-cloning warm start (``bc_steps`` > 0; off by default): before the first
+iteration the generator's actor takes ``bc_steps`` Adam steps on -mean log pi(a_i | o_i) over
+uniformly drawn demonstration transitions (its own optimizer: the PPO optimizer, the critic
+and the discriminator start as without it; :func:`make_warm_start`). It runs inside the
+compiled chunk at update 0 (a branch on the global update index), not in ``init``, where it
+would run beside the generator's orthogonal initializers (a batched LAPACK QR per layer when
+seeds are vmapped); that program deadlocks XLA:CPU (jaxlib 0.10.2) on a 2-thread pool, two QR
+kernels each waiting for threads the other holds. A resumed run never repeats it; a continuous
+actor's log std is fitted too (maximum likelihood narrows it).
 """
 
 from __future__ import annotations
@@ -52,6 +62,7 @@ __all__ = [
     "Discriminator",
     "make_magail",
     "make_program",
+    "make_warm_start",
     "magail_config_from_dict",
     "load_policy",
 ]
@@ -78,6 +89,13 @@ class MagailConfig:
     """Coefficient of the discriminator's gradient penalty (0 = off)."""
     normalize_obs: bool = True
     """Z-score the discriminator's observations with the demonstrations' statistics."""
+    bc_steps: int = 0
+    """Behaviour-cloning warm start: Adam steps of the generator's actor on the negative
+    log-likelihood of the demonstrations' actions before adversarial training (0 = off)."""
+    bc_batch_size: int = 256
+    """Demonstration transitions per warm-start step (drawn uniformly with replacement)."""
+    bc_lr: float = 1e-3
+    """Adam learning rate of the warm start."""
 
     def __post_init__(self):
         if not self.disc_hidden or min(self.disc_hidden) < 1:
@@ -86,6 +104,12 @@ class MagailConfig:
             raise ValueError(f"MagailConfig.disc_lr must be > 0, got {self.disc_lr}")
         if self.grad_penalty < 0:
             raise ValueError(f"MagailConfig.grad_penalty must be >= 0, got {self.grad_penalty}")
+        if self.bc_steps < 0:
+            raise ValueError(f"MagailConfig.bc_steps must be >= 0, got {self.bc_steps}")
+        if self.bc_batch_size < 1:
+            raise ValueError(f"MagailConfig.bc_batch_size must be >= 1, got {self.bc_batch_size}")
+        if self.bc_lr <= 0:
+            raise ValueError(f"MagailConfig.bc_lr must be > 0, got {self.bc_lr}")
         if self.ppo.teacher:
             raise ValueError("MagailConfig.ppo.teacher must be empty (the generator learns from D only)")
 
@@ -206,6 +230,47 @@ def _parts(cfg: MagailConfig, env):
         a = jax.nn.one_hot(actions.astype(jnp.int32), spec.num_actions) if spec.is_discrete else actions
         return jnp.concatenate([x, ids, a.astype(x.dtype)], axis=-1)
 
+    def expert_pairs(generator: Learner, demos: Any, e: jax.Array, t: jax.Array):
+        """Demonstration steps (e[i], t[i]), i32[M] each, as the actor reads them (its running
+        input statistics applied when ``ppo.normalize_obs``): (obs f32[M, n, o], gs f32[M, s],
+        avail bool[M, n, A] | None, actions i32[M, n] | f32[M, n, d])."""
+        obs, gs = demos.obs[e, t], demos.global_state[e, t]
+        if cfg.ppo.normalize_obs:
+            obs, gs = generator.obs_norm(obs), generator.gs_norm(gs)
+        av = getattr(demos, "avail_actions", None)
+        avail = av[e, t] if spec.is_discrete and av is not None else None
+        act = demos.actions[e, t]
+        return obs, gs, avail, (act.astype(jnp.int32) if spec.is_discrete else act.astype(jnp.float32))
+
+    def expert_log_likelihood(actor, pairs) -> jax.Array:
+        """log pi(a_i | o_i) of the expert's actions in ``pairs``, f32[M, k]."""
+        obs, gs, avail, act = pairs
+        return jax.vmap(model.log_prob, in_axes=(None, 0, 0, 0, 0))(actor, obs, gs, avail, act)[0]
+
+    def bc_warm_start(generator: Learner, key: jax.Array, demos: Any) -> Learner:
+        """``cfg.bc_steps`` Adam steps of the actor on -mean log pi(a | o) of demonstration pairs."""
+        E, T = demos.mask.shape
+        p = demos.mask.reshape(-1).astype(jnp.float32)
+        p = p / jnp.maximum(p.sum(), 1.0)
+        bc_tx = optax.adam(cfg.bc_lr)
+
+        def step(carry, i):
+            actor, opt = carry
+            flat = jax.random.choice(jax.random.fold_in(key, i), E * T, (cfg.bc_batch_size,), p=p)
+            pairs = expert_pairs(generator, demos, flat // T, flat % T)
+            grads = jax.grad(lambda a: -jnp.mean(expert_log_likelihood(a, pairs)))(actor)
+            updates, opt = bc_tx.update(grads, opt, actor)
+            return (optax.apply_updates(actor, updates), opt), None
+
+        (actor, _), _ = jax.lax.scan(step, (generator.actor, bc_tx.init(generator.actor)), jnp.arange(cfg.bc_steps))
+        return generator.replace(actor=actor)
+
+    def warm_start(learner: MagailLearner, key: jax.Array, demos: Any) -> MagailLearner:
+        """The BC warm start of the generator's actor (``cfg.bc_steps`` steps; none when 0)."""
+        if cfg.bc_steps == 0:  # static
+            return learner
+        return learner.replace(ppo=bc_warm_start(learner.ppo, key, demos))
+
     def init_learner(key: jax.Array, demos: Any) -> tuple[MagailLearner, EnvCarry]:
         common.check_demos(demos, spec)
         key_ppo, key_disc = jax.random.split(key)
@@ -268,10 +333,16 @@ def _parts(cfg: MagailConfig, env):
         return ppo.policy_step(params, key, carry, obs, avail_actions, first)
 
     def diagnostics(state: MagailLearner, demos: Any) -> dict[str, jax.Array]:
-        """Mean learned reward of the expert's own pairs, and (discrete) mode-action agreement."""
-        batch = common.strided_transitions(demos, 1024)
+        """Mean learned reward of the expert's own pairs, the actor's mean log-likelihood of the
+        expert's actions (per agent), and (discrete) mode-action agreement."""
+        E, T = demos.mask.shape
+        flat = jnp.linspace(0, E * T - 1, min(E * T, 1024)).astype(jnp.int32)  # evenly strided steps
+        e, t = flat // T, flat % T
+        batch = common.transitions(demos, e, t)
         r = reward(state, batch.obs, batch.actions)
-        out = {"expert_learned_reward": losses.masked_mean(r, batch.mask[:, None])}
+        logp = expert_log_likelihood(state.ppo.actor, expert_pairs(state.ppo, demos, e, t))
+        out = {"expert_learned_reward": losses.masked_mean(r, batch.mask[:, None]),
+               "expert_log_likelihood": losses.masked_mean(logp, batch.mask[:, None])}
         if spec.is_discrete:
             params = ppo.policy_params(state.ppo)
             act = jax.vmap(lambda o: policy_step(params, None, (), o, None, jnp.asarray(True))[1])(batch.obs)
@@ -288,7 +359,15 @@ def _parts(cfg: MagailConfig, env):
         init_carry=lambda: (),
         diagnostics=diagnostics,
         policy_params=lambda state: ppo.policy_params(state.ppo),
-    ), init_learner, iteration
+    ), init_learner, iteration, warm_start
+
+
+def make_warm_start(cfg: MagailConfig, env):
+    """``warm_start(learner, key, demos) -> learner``: ``cfg.bc_steps`` Adam steps of the
+    generator's actor on -mean log pi(a_i | o_i) over uniformly drawn demonstration pairs (its
+    own optimizer; critic, PPO optimizer and discriminator untouched); the identity when
+    ``cfg.bc_steps`` is 0. :func:`make_program` runs it before the first iteration."""
+    return _parts(cfg, env)[3]
 
 
 def make_program(cfg: MagailConfig, env):
@@ -297,7 +376,7 @@ def make_program(cfg: MagailConfig, env):
     (the generator's own key chain lives in its learner, so chunking never changes a run)."""
     from mafis_jax.train import TrainProgram
 
-    _, init_learner, iteration = _parts(cfg, env)
+    _, init_learner, iteration, warm_start = _parts(cfg, env)
 
     def init(key_init, data):
         learner, envs = init_learner(key_init, data)
@@ -306,7 +385,12 @@ def make_program(cfg: MagailConfig, env):
     def make_chunk(num_updates: int):
         def chunk(carry: MagailCarry, key_train, start, data):
             def body(carry, u):
-                learner, envs, metrics = iteration(carry.learner, carry.envs, jax.random.fold_in(key_train, u), data)
+                key = jax.random.fold_in(key_train, u)
+                learner = carry.learner
+                if cfg.bc_steps > 0:  # static; u is not batched over seeds, so this stays a branch
+                    learner = jax.lax.cond(u == 0, lambda x: warm_start(x, jax.random.fold_in(key, 0xBC), data),
+                                           lambda x: x, learner)
+                learner, envs, metrics = iteration(learner, carry.envs, key, data)
                 return MagailCarry(learner=learner, envs=envs), metrics
 
             steps = jnp.asarray(start, jnp.int32) + jnp.arange(num_updates, dtype=jnp.int32)
