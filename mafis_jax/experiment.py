@@ -44,6 +44,7 @@ from mafis_jax.presets import (
     make_algo,
     make_explore_step,
     method_config,
+    paper_protocol,
     run_config,
     task_name,
 )
@@ -118,9 +119,7 @@ class Task:
         run = self.preset.profile(self.profile)[1]
         if self.profile == "paper" and self.demos.is_discrete:
             lengths = np.asarray(self.demos.mask).sum(axis=1)
-            updates = authors_offline_updates_of_data(lengths, self.algo_cfg.batch_size)
-            run = dataclasses.replace(run, num_updates=updates, updates_per_chunk=max(updates // 8, 1),
-                                      eval_every=max(updates // 8, 1))
+            run = paper_protocol(authors_offline_updates_of_data(lengths, self.algo_cfg.batch_size))
         return run
 
 
