@@ -144,6 +144,8 @@ def markdown(rows: list[dict], skipped: dict[str, str]) -> str:
     for r in rows:
         big = not r["task"].startswith("mpe/")
         ret = f"{r['return_mean']:.2f} +- {r['return_std']:.2f}" + ("" if big else f" ({r['return24_mean']:.2f})")
+        if "win_rate_mean" in r:  # SMACv2
+            ret += f", win {r['win_rate_mean']:.2f}"
         off = r.get("offline_at_equal_updates")
         off_s = "-" if off is None else f"{off['return_mean']:.2f} +- {off['return_std']:.2f}" + (
             f" ({off['return24_mean']:.2f})" if "return24_mean" in off else "")

@@ -145,6 +145,8 @@ def _ret(r: dict | None, big: bool, mpe: bool) -> str:
     if r is None:
         return "-"
     s = f"{_fmt(r['return_mean'], big)} +- {_fmt(r['return_std'], big)}"
+    if "win_rate_mean" in r:  # SMACv2
+        s += f", win {r['win_rate_mean']:.2f}"
     return s + (f" ({r['return24_mean']:.2f})" if mpe else "")
 
 

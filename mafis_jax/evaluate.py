@@ -67,7 +67,8 @@ def summarize(stats, **extra: Any) -> dict[str, Any]:
 
     Keys: ``return_mean``/``return_std`` over all episodes of all seeds,
     ``return_24_mean``/``return_24_std``, ``length_mean``, ``num_seeds``,
-    ``episodes_per_seed``, ``per_seed`` (each seed's means), plus ``extra``.
+    ``episodes_per_seed``, ``per_seed`` (each seed's means), ``win_rate`` (and per seed) where
+    the env reports wins (SMACv2), plus ``extra``.
     """
     returns = np.atleast_2d(np.asarray(stats.returns, np.float64))
     returns_24 = np.atleast_2d(np.asarray(stats.returns_24, np.float64))
@@ -85,6 +86,10 @@ def summarize(stats, **extra: Any) -> dict[str, Any]:
             "return_24_mean": returns_24.mean(axis=1).tolist(),
         },
     }
+    if getattr(stats, "wins", None) is not None:
+        wins = np.atleast_2d(np.asarray(stats.wins, np.float64))
+        out["win_rate"] = float(wins.mean())
+        out["per_seed"]["win_rate"] = wins.mean(axis=1).tolist()
     out.update(extra)
     return out
 

@@ -127,6 +127,10 @@ def make_rows(
             "device": device,
             "train_seconds": round(float(train_seconds), 1),
         }
+        if getattr(stats, "wins", None) is not None:
+            w = np.asarray(stats.wins, np.float64)[:, :episodes].mean(axis=1)
+            row.update(win_rate_mean=float(w.mean()), win_rate_std=float(w.std()),
+                       per_seed_win_rate=w.tolist())
         if mpe:
             row.update(
                 return24_mean=float(r24.mean()),

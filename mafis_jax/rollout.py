@@ -33,11 +33,14 @@ class EpisodeStats:
         returns: f32[E] sum over all real steps of the mean-over-agents reward.
         returns_24: f32[E] the same over the first 24 steps only (the MPE paper's convention).
         lengths: i32[E] real steps per episode.
+        wins: bool[E] whether the episode ended in a win, for envs that report one in
+            ``ts.info["won"]`` (SMACv2); None for the others.
     """
 
     returns: jax.Array
     returns_24: jax.Array
     lengths: jax.Array
+    wins: jax.Array | None = None
 
 
 PolicyStep = Callable[[Any, jax.Array, Any, jax.Array, Any, jax.Array], tuple[Any, jax.Array]]
@@ -64,6 +67,8 @@ def _episode(env, policy_step: PolicyStep, init_carry, record: bool, params, key
             "truncated": jnp.logical_and(active, ts_new.truncated),
             "mask": active,
         }
+        if "won" in ts_new.info:
+            out["won"] = jnp.logical_and(active, ts_new.info["won"])
         if record:
             out["actions"] = jnp.where(active, actions, jnp.zeros_like(actions))
             out["obs"] = ts_out.obs
@@ -83,6 +88,7 @@ def _episode(env, policy_step: PolicyStep, init_carry, record: bool, params, key
         returns=mean_r.sum(),
         returns_24=jnp.where(t < PAPER_MPE_STEPS, mean_r, 0.0).sum(),
         lengths=out["mask"].sum().astype(jnp.int32),
+        wins=out["won"].any() if "won" in out else None,
     )
     if not record:
         return None, stats

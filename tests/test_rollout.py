@@ -34,6 +34,7 @@ def test_oracle_return_equals_length_and_ends(env, oracle_run):
     assert (end <= env.episode_length).any() and (end > env.episode_length).any(), "fixture should mix both ends"
     np.testing.assert_allclose(stats.returns, lengths)  # reward 1 per agent per real step
     np.testing.assert_allclose(stats.returns_24, lengths)  # T=6 < 24
+    assert stats.wins is None  # the toy env reports no wins
     np.testing.assert_array_equal(demos.lengths, lengths)
     term = demos.terminated.any(axis=1)
     trunc = demos.truncated.any(axis=1)

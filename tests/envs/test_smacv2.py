@@ -289,3 +289,20 @@ def test_pettingzoo_parallel_api(env):
     from envs.pettingzoo import to_parallel_env
 
     parallel_api_test(to_parallel_env(env, seed=0), num_cycles=60)
+
+
+def test_evaluation_reports_wins(env):
+    """``EpisodeStats.wins`` (from ``ts.info["won"]``) agrees with the final global state: an
+    episode is won when it terminated with every enemy dead. The focus-fire script wins some
+    battles and loses others, so both outcomes are checked."""
+    from envs.smacv2.heuristics import heuristic_step_fn
+    from mafis_jax.evaluate import summarize
+    from mafis_jax.rollout import rollout
+
+    demos, stats = rollout(env, heuristic_step_fn(env), (), (), jax.random.key(3), 24)
+    demos = demos.to_numpy()
+    last = demos.global_state[np.arange(24), np.asarray(stats.lengths)]
+    won = np.asarray(env.battle_won(last)) & demos.terminated.any(axis=1)
+    np.testing.assert_array_equal(np.asarray(stats.wins), won)
+    assert 0 < won.sum() < 24
+    assert summarize(stats)["win_rate"] == pytest.approx(won.mean())
