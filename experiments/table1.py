@@ -204,6 +204,8 @@ def markdown(rows: list[dict], skipped: dict[str, str]) -> str:
             mpe = task.startswith("mpe/")
             big = task.startswith(("mamujoco/", "goldminer/"))
             expert = _fmt(any_row["expert_return"], big) + (f" ({any_row['expert_return24']:.2f})" if mpe else "")
+            if "expert_win_rate" in any_row["data"]:
+                expert += f", win {any_row['data']['expert_win_rate']:.2f}"
             p = PAPER_TABLE1[task]
             if mf is None:
                 gap = "-"

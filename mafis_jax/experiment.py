@@ -190,6 +190,8 @@ def load_task_data(
         demos, meta = load_demonstrations_with_meta(shipped, env)
         kind = meta.get("source") or meta.get("expert") or "expert"
         source = {"path": _relative(shipped), "kind": str(kind), "sha1": file_sha1(shipped)}
+        if "expert_win_rate" in meta:  # SMACv2
+            source["expert_win_rate"] = float(meta["expert_win_rate"])
     else:
         if cache_dir is None:
             raise ValueError(f"{env.id}: no {shipped} and no cache directory for scripted demonstrations")

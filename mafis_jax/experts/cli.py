@@ -128,10 +128,8 @@ def collect(expert: Path, episodes: int, out: Path, seed: int = 0, command: str 
     demos, stats = rollout(env, policy.step_fn, policy.init_carry_fn, policy.params, jax.random.key(seed), episodes)
     r, r24 = np.asarray(stats.returns), np.asarray(stats.returns_24)
     extra = {}
-    if hasattr(env, "battle_won"):  # SMACv2: a win is a terminated episode ending with no enemy left
-        last = np.asarray(demos.global_state)[np.arange(episodes), np.asarray(stats.lengths)]
-        won = np.asarray(env.battle_won(last)) & np.asarray(demos.terminated).any(axis=1)
-        extra["expert_win_rate"] = float(won.mean())
+    if stats.wins is not None:  # SMACv2
+        extra["expert_win_rate"] = float(np.asarray(stats.wins).mean())
     meta = make_meta(
         env,
         env_options=policy.info.get("env_options", {}),
