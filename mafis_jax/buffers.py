@@ -118,7 +118,10 @@ def sample(buffer: ReplayBuffer, key: jax.Array, batch_size: int, replace: bool 
 
 
 def absorbing_transitions(rows: TransitionBatch, num_absorbing: int) -> tuple[TransitionBatch, jax.Array]:
-    """Terminal transitions made absorbing, as the authors' continuous runner stores them.
+    """Terminal transitions made absorbing, as the authors' continuous runner stores them
+    (LAMDA-RL/MAFIS ``off_policy_base_runner.py`` 365-411 at 8dcb069, which inserts the
+    absorbing rows just before the real ones; under uniform sampling the order matters only
+    to which rows a full buffer overwrites first).
 
     A row with ``terminated`` gets s' = 0 (next_obs and next_global_state zeroed) and brings
     ``num_absorbing`` all-zero rows (s = 0, a = 0, s' = 0, reward 0, not terminated) after it;

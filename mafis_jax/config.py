@@ -166,7 +166,9 @@ class SGLDConfig:
     """Langevin sampler for pi_i(a | o) proportional to exp(k_i(s) Q_i(o, a) / alpha).
 
     One step: a <- clip(a + clip(eta_k (eps * clip(grad, +-grad_clip) + sigma * xi), +-delta), +-action_clip).
-    Defaults are the authors' (LAMDA-RL/MAFIS ``langevin_mcmc_s_a``).
+    Defaults are the authors' settings: the arguments of their ``langevin_mcmc_s_a`` calls
+    (LAMDA-RL/MAFIS ``soft_twin_continuous_q_critic.py`` 98-131 at 8dcb069) with ``mafis.yaml``
+    15 ``sample_num``, 65 ``noise``, 71 ``langevin_steps`` and 73 ``langevin_step_size``.
     """
 
     num_steps: int = 25
@@ -279,8 +281,8 @@ class MafisConfig:
     """Continuous: a termination stops the bootstrap, (1 - terminated) V(s') ("masked"), or
     never enters the loss ("absorbing": V(s') always counts; online, the replay stores
     terminal transitions with s' = 0 plus absorbing rows, ``OnlineConfig.absorbing_rows``).
-    The authors' ``train_MAFIS`` reads neither ``done`` nor ``term``
-    (``soft_twin_continuous_q_critic.py`` 46-154 at 8dcb069)."""
+    The authors' ``train_MAFIS`` converts ``done`` and ``term`` to tensors but no term of its
+    loss uses them (``soft_twin_continuous_q_critic.py`` 46-154 at 8dcb069)."""
     chi2: float = 0.0
     """Discrete: coefficient c of IQ-Learn's chi^2 regularizer c * E_mu[r^2], r = Q_tot -
     gamma (1 - terminated) V(s') over the batch that estimates the value term (expert
@@ -421,7 +423,8 @@ class OnlineConfig:
     updates_per_iteration: int = 1
     """Gradient updates per iteration: the environments step ``env_steps_per_update`` times
     before update u whenever u is a multiple of this (the authors' continuous loop: 250
-    updates every 50 vectorised steps; their discrete loop: 5 updates per 16 episodes)."""
+    updates every 50 vectorised steps; their discrete loop: ``epoch`` updates per 16 episodes,
+    5 on MPE and SMACv2, 2 on Gold Miner)."""
     same_batch: bool = False
     """The updates of one iteration share one expert + replay batch (the authors' discrete
     ``train_online``, ``epoch`` steps on one batch, ``iq_learner.py`` 95-146 at 8dcb069);
@@ -478,13 +481,23 @@ def apply_protocol(cfg: MafisConfig, protocol: str, *, discrete: bool) -> MafisC
     """``cfg`` with the choices of the named ``protocol`` (a no-op for ``"mafisjax"``).
 
     ``"authors"`` (their files at commit 8dcb069):
-      * no agent id and no normalization of observations or state (discrete:
-        ``MAFIS_online.yaml`` 8 ``obs_agent_id: False``; neither loop normalizes);
-      * discrete execution samples the agents' softmax (``SoftPoliciesSelector`` ignores
-        test mode, ``mafis_discrete/src/components/action_selectors.py`` 66-74);
+      * no agent id and no normalization of observations or state added by the learner
+        (discrete: ``MAFIS_online.yaml`` 8 ``obs_agent_id: False``, no normalization;
+        continuous: their env's observation is the full state followed by a one-hot id, as
+        our ``obs_mode="global"`` gives, and their env also z-scores each observation and
+        state vector over its own entries,
+        ``mafis_cont/mafis/envs/mamujoco/multiagent_mujoco/mujoco_multi.py`` 199-210 and
+        232-240; that per-vector z-score is not reproduced here);
+      * discrete execution samples (``SoftPoliciesSelector`` ignores test mode,
+        ``mafis_discrete/src/components/action_selectors.py`` 66-74; theirs samples the
+        softmax of the network's logits, ours softmax(Q_i / alpha));
       * the time limit enters the loss as a termination (``episode_runner.py`` 95 stores
-        ``terminated`` = done, and their MPE wrapper reports the limit as done,
-        ``envs/gymma.py`` 84-99, ``envs/pz_wrapper.py`` 45-64);
+        ``terminated = done != info.get("episode_limit", False)``, and none of their discrete
+        envs puts ``episode_limit`` in ``info``: their MPE wrapper reports the limit as done,
+        ``envs/gymma.py`` 84-99, ``envs/pz_wrapper.py`` 45-64; SMACv2 sets it only with
+        ``continuing_episode``, ``mafis_discrete/smacv2/smacv2/env/starcraft2/starcraft2.py``
+        710-714, which ``mafis_discrete/src/config/envs/smacv2_configs/*.yaml`` 4 turns off;
+        Gold Miner, ``envs/miner_wrapper.py`` 46-62);
       * discrete: a fresh dropout mask for each of Q_tot(s), V(s) and V(s')
         (``iq_learner.py`` 51-52, 77);
       * continuous: PyTorch's default init on the critic's whole first layer and on the

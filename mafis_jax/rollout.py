@@ -21,7 +21,9 @@ from mafis_jax.data.demonstrations import Demonstrations
 
 __all__ = ["EpisodeStats", "rollout", "make_rollout", "PAPER_MPE_STEPS"]
 
-# The authors' MPE wrapper drops the 25th step's reward: their returns cover 24 steps.
+# The authors' MPE wrapper drops the 25th step's reward (LAMDA-RL/MAFIS
+# ``mafis_discrete/src/envs/pz_wrapper.py`` 56-61: the agent list PettingZoo empties at the
+# time limit gives rewards [0] * n): their returns cover 24 steps.
 PAPER_MPE_STEPS = 24
 
 

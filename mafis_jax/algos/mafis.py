@@ -15,8 +15,9 @@ available actions (or sample softmax(Q_i / alpha)); continuous agents draw N sam
 with k_i = 1 and execute the one with the highest Q_i(o_i, a).
 
 Where the authors' code (LAMDA-RL/MAFIS) departs from the paper this follows the paper:
-the bootstrap is multiplied by (1 - terminated), and the discrete mixer mixes Q-values
-(not softmax probabilities). Their SGLD details are config options (see SGLDConfig).
+the continuous bootstrap is multiplied by (1 - terminated) (their continuous loss has no
+such factor; their discrete one has it), and the discrete mixer mixes Q-values (not softmax
+probabilities). Their SGLD details are config options (see SGLDConfig).
 """
 
 from __future__ import annotations

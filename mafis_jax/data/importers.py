@@ -13,8 +13,12 @@ Discrete (pymarl ``EpisodeBatch``, T = episode limit + 1):
     reward [E, T, 1], terminated [E, T, 1], filled [E, T, 1]
 pymarl fills slot ``t`` for every pre-transition record, including the last observation
 at ``t = L`` (L = episode length), so transition ``t`` is real iff ``filled[t]`` and
-``filled[t + 1]``. The team reward is given to every agent. pymarl already stores
-``terminated = False`` on a time-limit end; those episodes are marked truncated.
+``filled[t + 1]``. The team reward is given to every agent. An episode whose last step is
+stored with ``terminated = False`` is marked truncated. pymarl stores ``terminated = done !=
+info.get("episode_limit", False)`` (LAMDA-RL/MAFIS ``mafis_discrete/src/runners/episode_runner.py``
+95 at 8dcb069), and none of the authors' MPE, SMACv2 (``continuing_episode: False``) or Gold
+Miner wrappers puts ``episode_limit`` in ``info``, so files their runner wrote flag a time-limit end as
+terminated and it is imported as such.
 """
 
 from __future__ import annotations
