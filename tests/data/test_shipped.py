@@ -1,7 +1,7 @@
 """Every shipped dataset loads, fits its env, and its recorded expert return matches a fresh
 evaluation of the shipped expert.
 
-MPE and Gold Miner: a fresh rollout of all 100 episodes with the recorded seed (seconds). MaMuJoCo: the
+MPE, SMACv2 and Gold Miner: a fresh rollout of all 100 episodes with the recorded seed (seconds). MaMuJoCo: the
 default run checks that the shipped expert's deterministic policy reproduces every recorded
 action from the recorded observation (no physics); the fresh 20-episode MJX rollout (minutes
 of compile and 1000-step episodes on CPU) is behind the ``slow`` marker.
@@ -148,4 +148,20 @@ def test_goldminer_expert_meets_paper(task):
     meta = demos_meta(DATA / f"{task}.h5")
     assert meta["expert_return_mean"] >= PAPER_GOLDMINER[task], (
         f"{task}: expert {meta['expert_return_mean']:.0f} below the paper's {PAPER_GOLDMINER[task]:.0f}"
+    )
+
+
+# The SMACv2 stand-in's expert targets over the 100 demonstration episodes: (win rate, scaled
+# return), 5_vs_5 and 10_vs_11 (a won battle scores about 20).
+SMACV2_TARGET = {"5_vs_5": (0.8, 17.0), "10_vs_11": (0.6, 15.0)}
+SHIPPED_SMACV2 = [t for t in SHIPPED if t.startswith("smacv2_")]
+
+
+@pytest.mark.parametrize("task", SHIPPED_SMACV2)
+def test_smacv2_expert_meets_target(task):
+    meta = demos_meta(DATA / f"{task}.h5")
+    win, ret = SMACV2_TARGET["10_vs_11" if task.endswith("10_vs_11") else "5_vs_5"]
+    assert meta["expert_win_rate"] >= win and meta["expert_return_mean"] >= ret, (
+        f"{task}: expert win rate {meta['expert_win_rate']:.2f} and return {meta['expert_return_mean']:.2f}, "
+        f"targets {win} and {ret}"
     )
