@@ -47,6 +47,7 @@ from mafis_jax.results import (
     PAPER_EPISODES,
     PAPER_TABLE1,
     make_rows,
+    merge_rows,
     read_rows,
     row_done,
     write_results,
@@ -229,7 +230,7 @@ def magail_rows(args: OnlineArgs, task, rows: list[dict], device: str) -> tuple[
         )
         if trained.seconds == 0 and old_seconds.get(row["episodes"]) is not None:
             row["train_seconds"] = old_seconds[row["episodes"]]  # already trained: keep its time
-    rows = [x for x in rows if x not in mine] + new
+    rows = merge_rows(args.results_dir / "table1_online.json", new, task=task_id, method="magail")
     dest = export_seed(run_dir, 0, args.checkpoints_dir / "magail_online" / task_name(task_id),
                        stats=result.final_stats)
     curves = [Curve("MA-GAIL online", *learning_curve(run_dir), final_point(run_dir))]
@@ -357,7 +358,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             if trained.seconds == 0 and old_seconds.get(row["episodes"]) is not None:
                 row["train_seconds"] = old_seconds[row["episodes"]]  # already trained: keep its time
-        rows = [x for x in rows if x not in mine] + new
+        rows = merge_rows(json_path, new, task=task_id, method=args.method)
         dest = export_seed(run_dir, 0, args.checkpoints_dir / f"{args.method}_online" / task_name(task_id),
                            stats=result.final_stats)
         k = online.transitions_per_update
@@ -377,6 +378,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[online] {task_id}: online {first['return_mean']:.2f} +- {first['return_std']:.2f} vs offline "
               f"{offline['return_mean']:.2f} at {result.num_updates} updates; "
               f"{tp['env_steps_per_second_all_seeds']} env steps/s ({args.seeds} seeds) -> {dest}")
+    rows = read_rows(json_path)
     done = {x["task"] for x in rows}
     skipped.update({t: "not run yet" for t in TASKS if t not in done and t not in skipped})
     write_tables(rows, skipped, args.results_dir)

@@ -36,6 +36,7 @@ from mafis_jax.presets import DATA_DIR, task_name
 from mafis_jax.results import (
     PAPER_TABLE1,
     make_rows,
+    merge_rows,
     read_rows,
     row_done,
     write_results,
@@ -294,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
                             random=rand, source=task.source, final_episodes=args.final_episodes,
                             profile=args.profile, algo_config=trained.record.to_dict()["algo_config"],
                             device=device, train_seconds=trained.seconds)
-            rows = [r for r in rows if not (r["task"] == task_id and r["method"] == method)] + new
+            rows = merge_rows(json_path, new, task=task_id, method=method)
             dest = export_seed(run_dir, 0, args.checkpoints_dir / f"{method}_offline" / task_name(task_id),
                                stats=result.final_stats,
                                extra={"table1": {"seed_of_run": 0, "full_run_seeds": run_cfg.num_seeds,
@@ -308,6 +309,7 @@ def main(argv: list[str] | None = None) -> int:
         if any(len(learning_curve(d)[0]) for d in run_dirs.values()):  # keep a PNG made elsewhere
             plot_task(task_id, run_dirs, expert, rand, args.results_dir / f"table1_{task_name(task_id)}.png",
                       args.curve_episodes)
+    rows = read_rows(json_path)
     write_tables(rows, skip_reasons(rows, args.data_dir), args.results_dir)
     print(f"[table1] wrote {json_path}")
     return 0

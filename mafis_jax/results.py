@@ -32,6 +32,7 @@ __all__ = [
     "provenance",
     "write_results",
     "read_rows",
+    "merge_rows",
 ]
 
 PAPER_EPISODES = 10
@@ -193,3 +194,15 @@ def read_rows(path: str | Path) -> list[dict[str, Any]]:
         return []
     d = json.loads(path.read_text())
     return list(d if isinstance(d, list) else d.get("rows", []))
+
+
+
+def merge_rows(path: str | Path, new: list[dict[str, Any]], *, task: str, method: str) -> list[dict[str, Any]]:
+    """The rows of ``path`` as they are on disk now, with those of (``task``, ``method``)
+    replaced by ``new`` (a row without a method is MAFIS's).
+
+    Reading the file at each write (not once at start) keeps the rows that another run of the
+    same script, on other tasks, wrote in the meantime.
+    """
+    keep = [r for r in read_rows(path) if not (r["task"] == task and r.get("method", "mafis") == method)]
+    return keep + list(new)

@@ -268,3 +268,20 @@ def test_magail_online_rows_end_to_end(tmp_path, capsys):
 
     with pytest.raises(ConfigMismatchError, match="algo_config"):  # another config: not the row that is there
         online.main([*argv, "--magail-bc-steps", "3"])
+
+
+def test_merge_rows_keeps_rows_written_meanwhile(tmp_path):
+    """Two runs of a results script on different tasks: each write re-reads the file, so the
+    other run's rows survive, and a task's own rows are replaced, not duplicated."""
+    from mafis_jax.results import merge_rows, read_rows, write_results
+
+    path = tmp_path / "table1_offline.json"
+    row = lambda task, method, ret: {"task": task, "method": method, "return_mean": ret}  # noqa: E731
+    write_results(path, {"rows": [row("a", "bc", 1.0)]})
+    write_results(path, {"rows": merge_rows(path, [row("b", "mafis", 2.0)], task="b", method="mafis")})
+    rows = merge_rows(path, [row("a", "bc", 3.0)], task="a", method="bc")
+    assert sorted((r["task"], r["return_mean"]) for r in rows) == [("a", 3.0), ("b", 2.0)]
+    write_results(path, {"rows": rows})
+    bare = {"task": "b", "return_mean": 4.0}  # a row without a method is MAFIS's
+    assert merge_rows(path, [bare], task="b", method="mafis") == [row("a", "bc", 3.0), bare]
+    assert len(read_rows(path)) == 2
