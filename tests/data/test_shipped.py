@@ -85,6 +85,14 @@ def _check_fresh_rollout(env, demos, meta, policy):
         np.testing.assert_allclose(np.asarray(fresh.obs)[:, :50], demos.obs[:, :50], atol=1e-3)
 
 
+def _params(tasks, below: dict[str, str]):
+    """``tasks`` as test parameters, those in ``below`` (task -> reason) marked strict xfail: a
+    shipped expert known to fall short of its target, so shipping a better one turns the test
+    into a failure that asks for the marker to go."""
+    return [pytest.param(t, marks=pytest.mark.xfail(strict=True, reason=below[t])) if t in below else t
+            for t in tasks]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("task", SHIPPED_MAMUJOCO)
 def test_shipped_mamujoco_dataset_fresh_rollout(task):
@@ -97,11 +105,7 @@ def test_shipped_mamujoco_dataset_fresh_rollout(task):
 BELOW_PAPER: dict[str, str] = {}
 
 
-@pytest.mark.parametrize(
-    "task",
-    [pytest.param(t, marks=pytest.mark.xfail(strict=True, reason=BELOW_PAPER[t])) if t in BELOW_PAPER else t
-     for t in MPE_TASKS],
-)
+@pytest.mark.parametrize("task", _params(MPE_TASKS, BELOW_PAPER))
 def test_expert_meets_paper(task):
     from mafis_jax.data import demos_meta
 
@@ -116,11 +120,7 @@ MAMUJOCO_TARGET = {"mamujoco_ant_2x4": 5000.0, "mamujoco_halfcheetah_2x3": 7000.
 BELOW_TARGET: dict[str, str] = {}  # task -> reason, for a shipped expert below its target (strict xfail)
 
 
-@pytest.mark.parametrize(
-    "task",
-    [pytest.param(t, marks=pytest.mark.xfail(strict=True, reason=BELOW_TARGET[t])) if t in BELOW_TARGET else t
-     for t in SHIPPED_MAMUJOCO],
-)
+@pytest.mark.parametrize("task", _params(SHIPPED_MAMUJOCO, BELOW_TARGET))
 def test_mamujoco_expert_meets_target(task):
     import json
 
@@ -139,11 +139,7 @@ BELOW_PAPER_GOLDMINER: dict[str, str] = {
 }
 
 
-@pytest.mark.parametrize(
-    "task",
-    [pytest.param(t, marks=pytest.mark.xfail(strict=True, reason=BELOW_PAPER_GOLDMINER[t]))
-     if t in BELOW_PAPER_GOLDMINER else t for t in SHIPPED_GOLDMINER],
-)
+@pytest.mark.parametrize("task", _params(SHIPPED_GOLDMINER, BELOW_PAPER_GOLDMINER))
 def test_goldminer_expert_meets_paper(task):
     meta = demos_meta(DATA / f"{task}.h5")
     assert meta["expert_return_mean"] >= PAPER_GOLDMINER[task], (
@@ -161,11 +157,7 @@ BELOW_TARGET_SMACV2: dict[str, str] = {
 }
 
 
-@pytest.mark.parametrize(
-    "task",
-    [pytest.param(t, marks=pytest.mark.xfail(strict=True, reason=BELOW_TARGET_SMACV2[t]))
-     if t in BELOW_TARGET_SMACV2 else t for t in SHIPPED_SMACV2],
-)
+@pytest.mark.parametrize("task", _params(SHIPPED_SMACV2, BELOW_TARGET_SMACV2))
 def test_smacv2_expert_meets_target(task):
     meta = demos_meta(DATA / f"{task}.h5")
     win, ret = SMACV2_TARGET["10_vs_11" if task.endswith("10_vs_11") else "5_vs_5"]
