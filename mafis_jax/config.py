@@ -566,12 +566,14 @@ __all__ += ["protocol_configs"]
 
 def protocol_configs(
     algo: MafisConfig, online: OnlineConfig, protocol: str, *, discrete: bool, episode_length: int,
-    online_mode: bool, warmup_transitions: int | None = None, authors_epoch: int = 5,
+    online_mode: bool, authors_epoch: int, warmup_transitions: int | None = None,
 ) -> tuple[MafisConfig, OnlineConfig]:
     """``(algo, online)`` of a preset under ``protocol`` (:func:`apply_protocol` and
     :func:`apply_online_protocol`). The authors' discrete online batch is 16 expert + 16
     replay episodes (``run.py`` 244-256), so with ``online_mode`` their protocol sets the
-    algorithm's batch to 16; offline it stays the preset's (their 32 expert episodes)."""
+    algorithm's batch to 16; offline it stays the preset's (their 32 expert episodes).
+    ``authors_epoch`` is the task preset's (``Preset.authors_epoch``: their discrete online
+    loop's ``epoch`` differs by family), required so that no caller falls back on MPE's."""
     a = apply_protocol(algo, protocol, discrete=discrete)
     o = apply_online_protocol(online, protocol, discrete=discrete, episode_length=episode_length,
                               warmup_transitions=warmup_transitions, authors_epoch=authors_epoch)

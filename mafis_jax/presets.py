@@ -7,7 +7,7 @@ and a quick CPU profile) and the expert presets (PPO / MAPPO), plus what a prese
     algo, algo_cfg = make_algo("mafis", algo_cfg, EnvSpec.from_env(env))
     expert = expert_preset("mpe/simple_spread")         # an ExpertPreset for `mafis expert`
 
-Every MPE and Gold Miner task shares the discrete settings and every MaMuJoCo task the
+Every MPE, SMACv2 and Gold Miner task shares the discrete settings and every MaMuJoCo task the
 continuous ones, so a preset is its family's factory applied to the env id. Run budgets come
 from the preset (``Preset.quick`` / ``Preset.paper``); commands and scripts only override them.
 
@@ -269,7 +269,7 @@ def _preset_tasks() -> list[str]:
 
 
 def load_preset(env_id: str) -> Preset:
-    """The :class:`Preset` of a registered MPE, MaMuJoCo or Gold Miner task.
+    """The :class:`Preset` of a registered MPE, MaMuJoCo, SMACv2 or Gold Miner task.
 
     Raises:
         ValueError: no preset for ``env_id`` (the message lists the known tasks).

@@ -196,7 +196,6 @@ def read_rows(path: str | Path) -> list[dict[str, Any]]:
     return list(d if isinstance(d, list) else d.get("rows", []))
 
 
-
 def merge_rows(path: str | Path, new: list[dict[str, Any]], *, task: str, method: str) -> list[dict[str, Any]]:
     """The rows of ``path`` as they are on disk now, with those of (``task``, ``method``)
     replaced by ``new`` (a row without a method is MAFIS's).

@@ -22,8 +22,10 @@ import envs
 from envs.smacv2 import TASKS
 from envs.smacv2.env import NUM_NON_ATTACK
 from envs.smacv2.generator import sample_episode, type_probabilities
-from envs.smacv2.heuristics import heuristic_actions
+from envs.smacv2.heuristics import heuristic_actions, heuristic_step_fn
 from envs.smacv2.units import RACES, TYPES, UNIT, sc2_sort_rank
+from mafis_jax.evaluate import summarize
+from mafis_jax.rollout import rollout as rollout_episodes
 
 MARINE, MARAUDER = TYPES.index("marine"), TYPES.index("marauder")
 
@@ -295,11 +297,7 @@ def test_evaluation_reports_wins(env):
     """``EpisodeStats.wins`` (from ``ts.info["won"]``) agrees with the final global state: an
     episode is won when it terminated with every enemy dead. The focus-fire script wins some
     battles and loses others, so both outcomes are checked."""
-    from envs.smacv2.heuristics import heuristic_step_fn
-    from mafis_jax.evaluate import summarize
-    from mafis_jax.rollout import rollout
-
-    demos, stats = rollout(env, heuristic_step_fn(env), (), (), jax.random.key(3), 24)
+    demos, stats = rollout_episodes(env, heuristic_step_fn(env), (), (), jax.random.key(3), 24)
     demos = demos.to_numpy()
     last = demos.global_state[np.arange(24), np.asarray(stats.lengths)]
     won = np.asarray(env.battle_won(last)) & demos.terminated.any(axis=1)
