@@ -39,6 +39,7 @@ def train_online(
     runs_dir: Path,
     *,
     profile: str = "quick",
+    protocol: str = "mafisjax",
     online: dict[str, Any] | None = None,
     algo_overrides: dict[str, Any] | None = None,
     restart_on_other_data: bool = False,
@@ -52,7 +53,12 @@ def train_online(
         task: an env id (prepared here: the shipped data or scripted demonstrations cached in
             the run directory), or a :class:`~mafis_jax.experiment.Task` already prepared.
         run_cfg: updates (MA-GAIL: MAPPO iterations), seeds, chunks, evaluation.
-        online: overrides of the preset's :class:`OnlineConfig` (unused by MA-GAIL).
+        protocol: the online loop and MAFIS critic choices
+            (:func:`mafis_jax.config.protocol_configs`; ``"authors"``: their loop and update
+            ratio). The adversarial update derives its critic from the same MAFIS config, so
+            both see the same critic; MIFQ and MA-GAIL take the loop only (MA-GAIL's rollout is
+            its own).
+        online: overrides of the protocol's :class:`OnlineConfig` (unused by MA-GAIL).
         algo_overrides: fields of the method's config by dotted path
             (:func:`mafis_jax.config.replace_fields`; MA-GAIL: ``ppo.num_envs``, ``bc_steps``, ...).
         restart_on_other_data, time_limit_s: as :func:`~mafis_jax.experiment.train_method`.
@@ -60,19 +66,27 @@ def train_online(
         The :class:`~mafis_jax.experiment.Trained` run (``transitions_per_update``: env
         transitions per update and seed).
     """
+    from mafis_jax.config import protocol_configs
     from mafis_jax.experiment import prepare_task, train_method
 
     env_id = task if isinstance(task, str) else task.env_id
     run_dir = online_run_dir(runs_dir, env_id, method)
     prepared = prepare_task(task, profile=profile, cache_dir=run_dir, seed=run_cfg.seed) if isinstance(task, str) else task
-    online_cfg = dataclasses.replace(prepared.preset.online, **(online or {}))
+    algo_cfg, online_cfg = protocol_configs(
+        prepared.algo_cfg, prepared.preset.online, protocol, discrete=prepared.env.num_actions is not None,
+        episode_length=prepared.env.episode_length, online_mode=True, authors_epoch=prepared.preset.authors_epoch)
+    online_cfg = dataclasses.replace(online_cfg, **(online or {}))
+    if method not in ("mafis", "adversarial"):  # the protocol's MAFIS choices stay with the MAFIS critic
+        algo_cfg = None
     return train_method(prepared, method, run_dir=run_dir, run_cfg=run_cfg, mode="online", online=online_cfg,
-                        algo_overrides=algo_overrides, restart_on_other_data=restart_on_other_data,
+                        algo_cfg=algo_cfg, algo_overrides=algo_overrides, restart_on_other_data=restart_on_other_data,
                         time_limit_s=time_limit_s, quiet=quiet)
 
 
-def read_curve(run_dir: Path, transitions_per_update: int) -> tuple[np.ndarray, np.ndarray]:
-    """(env steps per seed [K], evaluation returns [K, S]) from a run's metrics.jsonl."""
+def read_curve(run_dir: Path, transitions_per_update: int, offset: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(env steps per seed [K], evaluation returns [K, S]) from a run's metrics.jsonl: an
+    evaluation after update u sits at ``offset + u * transitions_per_update`` env steps
+    (``offset``: :attr:`~mafis_jax.experiment.Trained.warmup_transitions`)."""
     from mafis_jax.logging import read_metrics
 
     by_step: dict[int, dict[int, float]] = {}
@@ -84,7 +98,7 @@ def read_curve(run_dir: Path, transitions_per_update: int) -> tuple[np.ndarray, 
         return np.zeros(0), np.zeros((0, 0))
     seeds = sorted(set().union(*by_step.values()))
     values = np.array([[by_step[s].get(i, np.nan) for i in seeds] for s in steps])
-    return np.asarray(steps) * transitions_per_update, values
+    return offset + np.asarray(steps) * transitions_per_update, values
 
 
 def curve_summary(steps: np.ndarray, values: np.ndarray) -> dict[str, Any]:

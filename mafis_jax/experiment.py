@@ -148,6 +148,16 @@ class Trained:
         online = self.record.online
         return 0 if online is None else int(online.transitions_per_update)
 
+    @property
+    def warmup_transitions(self) -> int:
+        """Random env transitions per seed stepped before the first update (the authors'
+        continuous loop), which no update's count includes; 0 when the warm-up runs inside
+        the updates or offline."""
+        online = self.record.online
+        if online is None or self.algo.name == "magail" or not online.warmup_before_updates:
+            return 0
+        return int(online.warmup_steps * online.num_envs)
+
 
 def _relative(path: Path) -> str:
     path = Path(path).resolve()
