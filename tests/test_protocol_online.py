@@ -132,6 +132,35 @@ def test_authors_continuous_loop_shapes():
     assert b.mask[:count].all()
 
 
+def _scan_paths(jaxpr, length, path=()):
+    """The primitive names enclosing every scan of ``length`` steps in ``jaxpr``."""
+    found = []
+    for eqn in jaxpr.eqns:
+        here = path + (eqn.primitive.name,)
+        if eqn.primitive.name == "scan" and eqn.params["length"] == length:
+            found.append(path)
+        for sub in jax.core.jaxprs_in_params(eqn.params):
+            found += _scan_paths(sub, length, here)
+    return found
+
+
+def test_authors_warm_up_is_one_branch_under_vmap():
+    """Vmapped over seeds, the warm-up stays a branch taken before update 0, never a select
+    that would step the whole warm-up at every update."""
+    env = Corridor(continuous=True, goal=1.05)
+    algo, explore, demos = _algo(env, discrete=False)
+    online = OnlineConfig(num_envs=2, env_steps_per_update=3, updates_per_iteration=4, warmup_steps=7,
+                          warmup_before_updates=True, buffer_capacity=64)
+    init = jax.vmap(make_online_init(algo, env, online), in_axes=(0, None))
+    state = init(jax.random.split(jax.random.key(0), 2), demos)
+    chunk = jax.vmap(make_online_train_chunk(algo, explore, env, online, 8), in_axes=(0, 0, None, None))
+    jaxpr = jax.make_jaxpr(chunk)(state, jax.random.split(jax.random.key(1), 2), 0, demos).jaxpr
+    paths = _scan_paths(jaxpr, online.warmup_steps)
+    assert paths and all(p[-1] == "cond" and "scan" not in p for p in paths), paths
+    state, _ = jax.jit(chunk)(state, jax.random.split(jax.random.key(1), 2), 0, demos)
+    np.testing.assert_array_equal(state.env_step, [7 + 2 * 3] * 2)
+
+
 def test_authors_discrete_loop_replay_and_shared_batch():
     """One iteration = one episode length of steps; the replay keeps only the last iteration's
     episodes; the G updates of an iteration see one expert batch (recorded draws)."""

@@ -161,17 +161,27 @@ def make_online_train_chunk(
         state, stats = jax.lax.scan(env_step, state, jax.random.split(key_env, K))
         return state, jax.tree.map(jnp.sum, stats)
 
+    warm_first = online.warmup_before_updates and online.warmup_steps > 0  # static
+
+    def update_keys(key_train, u):
+        """(envs, warm-up, batch, replay, update) keys of update ``u``."""
+        key_env, key_batch, key_replay, key_update = jax.random.split(jax.random.fold_in(key_train, u), 4)
+        key_env, key_warm = jax.random.split(key_env) if warm_first else (key_env, None)
+        return key_env, key_warm, key_batch, key_replay, key_update
+
     def chunk(state: OnlineState, key_train, start, data):
+        if warm_first:
+            # The random warm-up, before update 0 only. ``start`` is shared by the seeds (not
+            # vmapped), so this stays a branch under vmap; a per-seed predicate would turn
+            # into a select that steps the whole warm-up at every update.
+            key_warm = update_keys(key_train, start)[1]
+            warm = lambda st: jax.lax.scan(
+                lambda c, k: (env_step(c, k, explore=False)[0], None), st,
+                jax.random.split(key_warm, online.warmup_steps))[0]
+            state = jax.lax.cond(jnp.asarray(start) == 0, warm, lambda st: st, state)
+
         def body(state: OnlineState, u):
-            key_env, key_batch, key_replay, key_update = jax.random.split(
-                jax.random.fold_in(key_train, u), 4
-            )
-            if online.warmup_before_updates and online.warmup_steps:  # static
-                key_env, key_warm = jax.random.split(key_env)
-                warm = lambda st: jax.lax.scan(
-                    lambda c, k: (env_step(c, k, explore=False)[0], None), st,
-                    jax.random.split(key_warm, online.warmup_steps))[0]
-                state = jax.lax.cond(state.env_step == 0, warm, lambda st: st, state)
+            key_env, _, key_batch, key_replay, key_update = update_keys(key_train, u)
             if G == 1:  # static: the environments step before every update
                 state, stats = collect(state, key_env)
             else:  # they step before the first update of each iteration of G updates
