@@ -75,7 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     import tyro
 
     from mafis_jax.config import RunConfig
+    import numpy as np
+
     from mafis_jax.curves import curve_summary, plot_curves, read_curve, train_online
+    from mafis_jax.evaluate import summarize
     from mafis_jax.hardware import device_name
 
     args = tyro.cli(Figure1Args, args=argv, prog="experiments/figure1.py")
@@ -86,12 +89,14 @@ def main(argv: list[str] | None = None) -> int:
                         eval_every=args.eval_every, eval_episodes=args.curve_episodes,
                         final_eval_episodes=args.final_episodes, max_checkpoints=2)
     runs_dir = args.runs_dir if args.protocol == "mafisjax" else args.runs_dir / f"protocol_{args.protocol}"
-    curves, expert = {}, None
+    curves, final, expert = {}, {}, None
     for method in args.methods:
         trained = train_online(method, args.task, run_cfg, runs_dir, profile=args.profile, protocol=args.protocol,
                                online=online, quiet=args.quiet)
         run_dir, tpu, warm = trained.run_dir, trained.transitions_per_update, trained.warmup_transitions
         curves[method] = read_curve(run_dir, tpu, warm)
+        if trained.result.final_stats is not None:
+            final[method] = summarize(trained.result.final_stats)
         expert = json.loads((run_dir / "config.json").read_text())["data"]["return_mean"]
         print(f"[figure1] {args.task} {method}: {args.updates} updates x {args.seeds} seeds -> {run_dir}")
     name = args.task.replace("/", "_")
@@ -102,7 +107,12 @@ def main(argv: list[str] | None = None) -> int:
            "updates": args.updates, "seeds": args.seeds, "env_steps_per_update": tpu, "warmup_env_steps": warm,
            "buffer_capacity": trained.record.online.buffer_capacity,
            "curve_episodes_per_seed": args.curve_episodes, "expert_return": expert,
-           "curves": {labels.get(m, m): curve_summary(*c) for m, c in curves.items()}}
+           "curves": {labels.get(m, m): curve_summary(*c) for m, c in curves.items()},
+           "final": {labels.get(m, m): {"episodes_per_seed": f["episodes_per_seed"],
+                                         "per_seed_return": f["per_seed"]["return_mean"],
+                                         "return_mean": float(np.mean(f["per_seed"]["return_mean"])),
+                                         "return_std_over_seeds": float(np.std(f["per_seed"]["return_mean"]))}
+                     for m, f in final.items()}}
     args.results_dir.mkdir(parents=True, exist_ok=True)
     (args.results_dir / f"figure1_{name}.json").write_text(json.dumps(out, indent=1) + "\n")
     plot_curves(args.results_dir / f"figure1_{name}.png", f"{args.task}: online, MAFIS vs adversarial update",

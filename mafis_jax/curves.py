@@ -17,6 +17,7 @@ settings, MA-GAIL with its own MAPPO iterations (``algo_overrides`` such as
 from __future__ import annotations
 
 import dataclasses
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -130,7 +131,7 @@ def plot_curves(path: Path, title: str, curves: dict[str, tuple[np.ndarray, np.n
         ax.axhline(y, ls="--", lw=1.2, color="k" if label.lower().startswith("expert") else "gray", label=label)
     ax.set_xlabel("env steps per seed")
     ax.set_ylabel("evaluation return")
-    ax.set_title(title + (f"\n{note}" if note else ""), fontsize=9)
+    ax.set_title(title + ("\n" + "\n".join(textwrap.wrap(note, 80)) if note else ""), fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
