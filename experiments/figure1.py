@@ -72,11 +72,10 @@ class Figure1Args:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import numpy as np
     import tyro
 
     from mafis_jax.config import RunConfig
-    import numpy as np
-
     from mafis_jax.curves import curve_summary, plot_curves, read_curve, train_online
     from mafis_jax.evaluate import summarize
     from mafis_jax.hardware import device_name
