@@ -54,9 +54,9 @@ class Figure1Args:
     """Override the protocol's random warm-up steps per env (authors: 5000; ours: 1000)."""
     buffer_capacity: int | None = None
     """Override the protocol's replay capacity (authors: 1e6 transitions per seed; two Ant
-    seeds at that capacity held 12 GB of host memory on CPU). A replay that never fills samples as a larger one would, so a
-    capacity over the run's transitions (warm-up + updates x env steps per update, plus
-    absorbing rows) changes nothing but memory."""
+    seeds at that capacity held 12 GB of host memory on CPU). A replay that never fills
+    samples as a larger one would, so a capacity over the run's transitions (warm-up +
+    updates x env steps per update, plus absorbing rows) changes nothing but memory."""
     eval_every: int = 250
     """Curve point every this many updates."""
     curve_episodes: int = 2

@@ -36,7 +36,7 @@ import numpy as np
 import tyro
 
 from mafis_jax import checkpoint as ckpt
-from mafis_jax.config import RunConfig, apply_protocol, protocol_configs
+from mafis_jax.config import RunConfig, apply_protocol
 from mafis_jax.curves import online_run_dir, train_online
 from mafis_jax.experiment import ExperimentArgs, budget, export_seed, train_method
 from mafis_jax.hardware import device_name
@@ -298,19 +298,11 @@ def main(argv: list[str] | None = None) -> int:
             continue
         expert, rand = task.expert.as_dict(), task.random.as_dict()
         over = {k: getattr(args, k) for k in ("num_envs", "warmup_steps", "buffer_capacity") if getattr(args, k) is not None}
-        proto_algo, online = protocol_configs(task.algo_cfg, task.preset.online, args.protocol,
-                                              discrete=task.env.num_actions is not None,
-                                              episode_length=task.env.episode_length, online_mode=True,
-                                              authors_epoch=task.preset.authors_epoch)
-        online = dataclasses.replace(online, **over)
         algo_over = {k: getattr(args, k) for k in ("chi2", "truncation") if getattr(args, k) is not None}
-        if args.method != "mafis":  # the protocol's MAFIS choices stay MAFIS's
-            proto_algo = None
-        run_dir = online_run_dir(args.runs_dir, task_id, args.method)
-        trained = train_method(task, args.method, run_dir=run_dir, run_cfg=run_cfg, mode="online", online=online,
-                               algo_cfg=proto_algo, algo_overrides=algo_over, restart_on_other_data=True, quiet=args.quiet,
+        trained = train_online(args.method, task, run_cfg, args.runs_dir, protocol=args.protocol, online=over,
+                               algo_overrides=algo_over, restart_on_other_data=True, quiet=args.quiet,
                                time_limit_s=args.time_limit_s)
-        result = trained.result
+        result, run_dir, online = trained.result, trained.run_dir, trained.record.online
         if not result.finished:
             print(f"[online] {task_id}: --time-limit-s reached; rerun the same command to resume")
             skipped[task_id] = "unfinished (time limit): rerun to resume"
