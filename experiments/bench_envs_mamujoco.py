@@ -113,6 +113,10 @@ VARIANTS = {
     "rk4_1iter": dict(integrator="rk4", substeps_per_frame=1, iterations=1),
     # Euler at the XML's timestep with the fast profile's iterations
     "euler_full_step": dict(integrator="euler", substeps_per_frame=1),
+    # the fast profile with the solver loop at a fixed trip count (same physics)
+    "fixed_iterations": dict(fixed_iterations=True),
+    # both: half the substeps and no solver-loop read-backs
+    "fixed_iterations_full_step": dict(fixed_iterations=True, integrator="euler", substeps_per_frame=1),
 }
 
 
@@ -175,6 +179,17 @@ def _brax_program(task: str, batch: int, steps: int):
         return jax.vmap(reset)(jax.random.split(key, batch)), jnp.zeros((batch,), jnp.float32)
 
     return init, run, lambda carry: carry[0].pipeline_state.qpos
+
+
+def _hlo_counts(exe) -> dict:
+    """Instruction counts of a compiled program's optimised HLO (every computation, loop
+    bodies once each): ``fusion`` and ``custom-call`` are kernel launches, ``while`` loops
+    and ``conditional`` branches the control flow the runtime drives from the host."""
+    try:
+        text = exe.as_text()
+    except Exception as e:  # some backends keep no text
+        return {"unavailable": f"{type(e).__name__}: {e}"[:200]}
+    return {op: text.count(f" {op}(") for op in ("fusion", "custom-call", "while", "conditional")}
 
 
 def _time_program(exe, init_exe, qpos_of, key, warmup: int, repeats: int):
@@ -298,7 +313,7 @@ def run_throughput(cfg, dump=lambda partial: None) -> dict:
     def compile_one(ident, low_run, low_init):
         start = time.perf_counter()
         exe = low_run.compile()
-        return ident, exe, low_init.compile(), time.perf_counter() - start
+        return ident, exe, low_init.compile(), time.perf_counter() - start, _hlo_counts(exe)
 
     futures, qpos_fns = {}, {}
     for ident, make in jobs:
@@ -324,6 +339,7 @@ def run_throughput(cfg, dump=lambda partial: None) -> dict:
         row = rows.setdefault(task, {}).setdefault(impl, {}).setdefault(str(batch), {})
         row.update(
             env_steps_per_s=batch * n / med,
+            step_latency_ms=1000.0 * med / n,
             seconds_per_call_median=med,
             seconds_per_call=times,
             steps_per_call=n,
@@ -358,7 +374,7 @@ def run_throughput(cfg, dump=lambda partial: None) -> dict:
                 not_finished.append(str(ident))
                 continue
             try:
-                _, exe, init_exe, compile_s = future.result()
+                _, exe, init_exe, compile_s, hlo = future.result()
                 running = sum(not f.done() for f in pending)
                 timing = _time_program(exe, init_exe, qpos_fns[ident], key, warmup, repeats)
             except Exception as e:  # a failed compile or run is recorded, the rest go on
@@ -366,7 +382,8 @@ def run_throughput(cfg, dump=lambda partial: None) -> dict:
                 continue
             exes[ident] = exe, init_exe
             record(
-                ident, *timing, compile_s_concurrent=compile_s, compiles_running_while_timed=running
+                ident, *timing, compile_s_concurrent=compile_s, compiles_running_while_timed=running,
+                compiled_hlo_counts=hlo,
             )
 
     # Programs timed while other compiles ran (host threads busy: MJX's solver loops sync
@@ -583,6 +600,7 @@ def main(argv: list[str] | None = None) -> int:
             "benchmark": "bench_envs_mamujoco",
             "mujoco_version": mujoco.__version__,
             "host_load_average_1_5_15min": os.getloadavg(),
+            "xla_flags": os.environ.get("XLA_FLAGS", ""),
             "config": dataclasses.asdict(cfg),
             **result,
         }

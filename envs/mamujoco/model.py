@@ -69,6 +69,10 @@ class SolverProfile:
     """Geoms allowed to collide (with the floor); all other non-floor geoms are disabled."""
     floor_geom: str = "floor"
     """The ground plane; never disabled."""
+    fixed_iterations: bool = False
+    """Run the constraint solver's loop for exactly ``iterations`` steps, no-ops after
+    convergence, instead of MJX's ``while_loop`` (same result, no per-iteration predicate
+    read-back on a GPU; :mod:`envs.mamujoco.physics`)."""
 
 
 REFERENCE = SolverProfile(name="reference")

@@ -14,6 +14,17 @@ taken.)
 it is traced, by the same stages plus :func:`c_contact_frames` between collision and
 constraint construction, so every ``forward`` (including RK4's intermediate stages) uses C's
 frames. The swap is scoped to the trace and restored afterwards.
+
+``fixed_iterations=True`` (:attr:`envs.mamujoco.model.SolverProfile.fixed_iterations`) also
+runs the constraint solver's outer loop, which MJX writes as a ``lax.while_loop`` that stops
+when the solver converges or reaches ``opt.iterations``, as a scan of exactly
+``opt.iterations`` steps whose step is a no-op once that loop would have stopped (MJX's own
+scan form of the loop, which its line search already uses). The result is the same; what
+changes is the loop: a ``while_loop`` with a data-dependent predicate makes the GPU runtime
+copy the predicate to the host after every iteration (a device-host round trip per solver
+iteration, ``iterations`` x substeps of them per env step), while a loop of known trip count
+needs none. Under ``vmap`` the while loop already ran every lane until the slowest converged,
+so a batch does the same arithmetic either way.
 """
 
 from __future__ import annotations
@@ -27,6 +38,7 @@ import mujoco
 from mujoco import mjx
 from mujoco.mjx._src import collision_driver, constraint, smooth
 from mujoco.mjx._src import forward as mjx_forward
+from mujoco.mjx._src import solver as mjx_solver
 
 __all__ = ["c_contact_frames", "step", "substeps"]
 
@@ -81,9 +93,49 @@ def _c_frames_in_forward():
             mjx_forward.fwd_position = original
 
 
-def step(m: mjx.Model, d: mjx.Data) -> mjx.Data:
-    """``mjx.step`` (one substep) with C's plane-capsule contact frames."""
-    with _c_frames_in_forward():
+class _FixedTripLax:
+    """``jax.lax`` as MJX's solver module sees it, with ``while_loop`` replaced by a scan of
+    ``max_iter`` steps (``mjx_solver._while_loop_scan``: after the predicate turns false every
+    step returns its input unchanged)."""
+
+    def __init__(self, max_iter: int):
+        self._max_iter = max_iter
+
+    def while_loop(self, cond_fun, body_fun, init_val):
+        return mjx_solver._while_loop_scan(cond_fun, body_fun, init_val, self._max_iter)
+
+    def __getattr__(self, name):
+        return getattr(jax.lax, name)
+
+
+class _SolverJax:
+    """The ``jax`` module as MJX's solver module sees it inside :func:`_fixed_solver_loop`."""
+
+    def __init__(self, max_iter: int):
+        self.lax = _FixedTripLax(max_iter)
+
+    def __getattr__(self, name):
+        return getattr(jax, name)
+
+
+@contextlib.contextmanager
+def _fixed_solver_loop(m: mjx.Model, enabled: bool):
+    if not enabled:
+        yield
+        return
+    with _LOCK:
+        original = mjx_solver.jax
+        mjx_solver.jax = _SolverJax(int(m.opt.iterations))
+        try:
+            yield
+        finally:
+            mjx_solver.jax = original
+
+
+def step(m: mjx.Model, d: mjx.Data, fixed_iterations: bool = False) -> mjx.Data:
+    """``mjx.step`` (one substep) with C's plane-capsule contact frames; with
+    ``fixed_iterations`` the solver loop has a fixed trip count (module docstring)."""
+    with _c_frames_in_forward(), _fixed_solver_loop(m, fixed_iterations):
         return mjx.step(m, d)
 
 
@@ -93,6 +145,6 @@ def forward(m: mjx.Model, d: mjx.Data) -> mjx.Data:
         return mjx.forward(m, d)
 
 
-def substeps(m: mjx.Model, d: mjx.Data, num: int) -> mjx.Data:
+def substeps(m: mjx.Model, d: mjx.Data, num: int, fixed_iterations: bool = False) -> mjx.Data:
     """``num`` substeps in a ``lax.fori_loop`` (a loop primitive: compile time is flat in num)."""
-    return jax.lax.fori_loop(0, num, lambda _, x: step(m, x), d)
+    return jax.lax.fori_loop(0, num, lambda _, x: step(m, x, fixed_iterations), d)

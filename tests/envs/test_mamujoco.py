@@ -407,3 +407,33 @@ def test_fast_profile_runs_an_episode_chunk():
     # and it stays up (Euler with 1 solver iteration bounced it out of range in ~5 steps)
     assert np.all(np.abs(rewards) < 20)
     assert not any(terminated[:10])
+
+
+_CONTACT_XML = """<mujoco><option timestep="0.005" iterations="4" ls_iterations="4"/>
+<worldbody><geom name="floor" type="plane" size="5 5 .1"/>
+<body pos="0 0 0.3"><freejoint/><geom type="capsule" size="0.05 0.2" euler="0 60 0"/></body>
+<body pos="0.5 0 0.2"><freejoint/><geom type="box" size="0.1 0.1 0.1" euler="10 20 0"/></body>
+</worldbody></mujoco>"""
+
+
+def test_fixed_iteration_solver_loop_gives_the_same_physics():
+    """``fixed_iterations``: the solver's while loop becomes a scan of ``opt.iterations``
+    steps (no while primitive left in one substep), with bit-identical states under vmap
+    through 40 contact-rich substeps of a capsule and a box dropped on a plane."""
+    from envs.mamujoco import physics
+
+    m = mjx.put_model(mujoco.MjModel.from_xml_string(_CONTACT_XML), impl="jax")
+    d0 = mjx.make_data(m)
+
+    def final_qpos(fixed):
+        def one(dz):
+            return physics.substeps(m, d0.replace(qpos=d0.qpos.at[2].add(dz)), 40, fixed).qpos
+
+        return jax.jit(jax.vmap(one))(jnp.linspace(-0.2, 0.1, 3))
+
+    np.testing.assert_array_equal(final_qpos(True), final_qpos(False))
+    loops = {
+        fixed: str(jax.make_jaxpr(lambda d, f=fixed: physics.step(m, d, f))(d0)).count("while[")
+        for fixed in (False, True)
+    }
+    assert loops == {False: 1, True: 0}, loops
