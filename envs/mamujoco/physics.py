@@ -83,65 +83,50 @@ def _fwd_position(m: mjx.Model, d: mjx.Data) -> mjx.Data:
 
 
 @contextlib.contextmanager
-def _c_frames_in_forward():
+def _swapped(module, name: str, value):
+    """Set ``module.name = value`` for the duration of a trace, then restore it."""
     with _LOCK:
-        original = mjx_forward.fwd_position
-        mjx_forward.fwd_position = _fwd_position
+        original = getattr(module, name)
+        setattr(module, name, value)
         try:
             yield
         finally:
-            mjx_forward.fwd_position = original
+            setattr(module, name, original)
 
 
-class _FixedTripLax:
-    """``jax.lax`` as MJX's solver module sees it, with ``while_loop`` replaced by a scan of
-    ``max_iter`` steps (``mjx_solver._while_loop_scan``: after the predicate turns false every
-    step returns its input unchanged)."""
+class _Overlay:
+    """``base`` with some attributes replaced (every other attribute read through)."""
 
-    def __init__(self, max_iter: int):
-        self._max_iter = max_iter
-
-    def while_loop(self, cond_fun, body_fun, init_val):
-        return mjx_solver._while_loop_scan(cond_fun, body_fun, init_val, self._max_iter)
+    def __init__(self, base, **overrides):
+        self._base = base
+        self.__dict__.update(overrides)
 
     def __getattr__(self, name):
-        return getattr(jax.lax, name)
+        return getattr(self._base, name)
 
 
-class _SolverJax:
-    """The ``jax`` module as MJX's solver module sees it inside :func:`_fixed_solver_loop`."""
+def _fixed_trip_jax(max_iter: int) -> _Overlay:
+    """The ``jax`` module as MJX's solver module sees it under ``fixed_iterations``:
+    ``lax.while_loop`` becomes ``mjx_solver._while_loop_scan`` of ``max_iter`` steps (after
+    the predicate turns false every step returns its input unchanged)."""
 
-    def __init__(self, max_iter: int):
-        self.lax = _FixedTripLax(max_iter)
+    def while_loop(cond_fun, body_fun, init_val):
+        return mjx_solver._while_loop_scan(cond_fun, body_fun, init_val, max_iter)
 
-    def __getattr__(self, name):
-        return getattr(jax, name)
-
-
-@contextlib.contextmanager
-def _fixed_solver_loop(m: mjx.Model, enabled: bool):
-    if not enabled:
-        yield
-        return
-    with _LOCK:
-        original = mjx_solver.jax
-        mjx_solver.jax = _SolverJax(int(m.opt.iterations))
-        try:
-            yield
-        finally:
-            mjx_solver.jax = original
+    return _Overlay(jax, lax=_Overlay(jax.lax, while_loop=while_loop))
 
 
 def step(m: mjx.Model, d: mjx.Data, fixed_iterations: bool = False) -> mjx.Data:
     """``mjx.step`` (one substep) with C's plane-capsule contact frames; with
     ``fixed_iterations`` the solver loop has a fixed trip count (module docstring)."""
-    with _c_frames_in_forward(), _fixed_solver_loop(m, fixed_iterations):
+    solver_jax = _fixed_trip_jax(int(m.opt.iterations)) if fixed_iterations else jax
+    with _swapped(mjx_forward, "fwd_position", _fwd_position), _swapped(mjx_solver, "jax", solver_jax):
         return mjx.step(m, d)
 
 
 def forward(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     """``mjx.forward`` with C's plane-capsule contact frames."""
-    with _c_frames_in_forward():
+    with _swapped(mjx_forward, "fwd_position", _fwd_position):
         return mjx.forward(m, d)
 
 
