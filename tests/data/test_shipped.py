@@ -136,6 +136,7 @@ PAPER_GOLDMINER = {"goldminer_easy": 4810.0, "goldminer_medium": 4815.0, "goldmi
 BELOW_PAPER_GOLDMINER: dict[str, str] = {
     "goldminer_easy": "MAPPO trained 6.4M env steps on 2 CPU cores (19 min): 4259 on its demonstrations",
     "goldminer_medium": "MAPPO trained 7.9M env steps on 2 CPU cores (31 min): 4091 on its demonstrations",
+    "goldminer_hard": "MAPPO trained 11.3M env steps on 2 CPU cores (72 min): 3949 on its demonstrations",
 }
 
 
