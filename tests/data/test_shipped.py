@@ -152,10 +152,7 @@ def test_goldminer_expert_meets_paper(task):
 # return), 5_vs_5 and 10_vs_11 (a won battle scores about 20).
 SMACV2_TARGET = {"5_vs_5": (0.8, 17.0), "10_vs_11": (0.6, 15.0)}
 SHIPPED_SMACV2 = [t for t in SHIPPED if t.startswith("smacv2_")]
-BELOW_TARGET_SMACV2: dict[str, str] = {
-    "smacv2_protoss_5_vs_5": "MAPPO trained 4.8M env steps on 2 shared CPU cores (47 min): "
-    "return 18.58 but win rate 0.72 on its demonstrations",
-}
+BELOW_TARGET_SMACV2: dict[str, str] = {}  # task -> reason, for a shipped expert below its target (strict xfail)
 
 
 @pytest.mark.parametrize("task", _params(SHIPPED_SMACV2, BELOW_TARGET_SMACV2))
