@@ -97,6 +97,7 @@ class MamujocoBenchConfig:
     """programs compiled concurrently."""
     fidelity_episodes: int = 20
     fidelity_profiles: tuple[str, ...] = ("fast",)
+    """profiles to play against MuJoCo C: fast, reference or variant_<name> (``VARIANTS``)."""
     fidelity_json: str | None = None
     """embed an earlier fidelity result (e.g. measured on CPU) into this JSON."""
     out: str | None = None
@@ -522,7 +523,7 @@ def _compile_seconds(task: str, profile: str) -> dict:
     """Wall and process-CPU seconds of ``jax.jit(env.step).lower(...).compile()`` (trace,
     lower and compile; the CPU time does not grow with other processes' load, and on an idle
     machine the two agree)."""
-    env = envs.make(task, profile=profile)
+    env = _ours_env(task, profile)[0]
     state, _ = jax.eval_shape(env.reset, jax.random.key(0))
     actions = jnp.zeros((env.num_agents, env.act_dim))
     wall, cpu = time.perf_counter(), time.process_time()
@@ -554,7 +555,7 @@ def run_fidelity(cfg) -> dict:
                 }
             }
             for profile in profiles:
-                env = envs.make(task, profile=profile)
+                env = _ours_env(task, profile)[0]
                 start = time.perf_counter()
                 ret, length = _our_returns(env, policy, starts)
                 ref_mean = float(np.mean(ref_ret))
@@ -564,6 +565,7 @@ def run_fidelity(cfg) -> dict:
                     "mean_length": float(np.mean(length)),
                     "relative_difference": float((np.mean(ret) - ref_mean) / abs(ref_mean)),
                     "within_5_percent": bool(abs(np.mean(ret) - ref_mean) <= 0.05 * abs(ref_mean)),
+                    "within_2_percent": bool(abs(np.mean(ret) - ref_mean) <= 0.02 * abs(ref_mean)),
                     "returns": [float(r) for r in ret],
                     "seconds_incl_compile": time.perf_counter() - start,
                 }
