@@ -47,3 +47,19 @@ def test_mamujoco_throughput_smoke(tmp_path):
     row = report["throughput"]["mamujoco/walker2d_2x3"]["ours_fast"]["2"]
     assert row["env_steps_per_s"] > 0 and row["qpos_finite_fraction"] == 1.0
     assert report["failed"] == {} and report["not_finished"] == []
+
+
+def test_mamujoco_variant_env_applies_its_profile():
+    """A ``variant_<name>`` profile is the task's fast profile with that variant's fields
+    replaced (here: Euler at the XML's timestep, half the fast profile's substeps), and an
+    unknown name fails with the known ones listed."""
+    from experiments import bench_envs_mamujoco as bench
+
+    fast = bench._ours_env("mamujoco/ant_2x4", "fast")[0]
+    full = bench._ours_env("mamujoco/ant_2x4", "variant_euler_full_step")[0]
+    assert type(full).spec.fast_profile.substeps_per_frame == 1
+    assert type(fast).spec.fast_profile.substeps_per_frame == 2
+    assert full.mj_model.opt.timestep == pytest.approx(2 * fast.mj_model.opt.timestep)
+    assert full.dt == pytest.approx(fast.dt)
+    with pytest.raises(KeyError):
+        bench._ours_env("mamujoco/ant_2x4", "variant_nope")
