@@ -121,6 +121,13 @@ VARIANTS = {
 }
 
 
+def _variant_fields(name: str) -> dict:
+    """The SolverProfile fields that variant ``name`` replaces; an unknown name is an error."""
+    if name not in VARIANTS:
+        raise ValueError(f"unknown variant {name!r}; expected one of {sorted(VARIANTS)}")
+    return VARIANTS[name]
+
+
 # One env and one jitted step / reset per (task, profile), shared by every batch size: the
 # per-env step is traced once (jit caches its jaxpr) and only batched again per program, so
 # lowering the same task at another batch size skips MJX's Python tracing.
@@ -128,7 +135,7 @@ VARIANTS = {
 def _ours_env(task: str, profile: str):
     if profile.startswith("variant_"):
         cls = type(envs.make(task))
-        prof = dataclasses.replace(cls.spec.fast_profile, **VARIANTS[profile[len("variant_") :]])
+        prof = dataclasses.replace(cls.spec.fast_profile, **_variant_fields(profile[len("variant_") :]))
         spec = dataclasses.replace(cls.spec, fast_profile=prof)
         env = type(cls.__name__ + "Variant", (cls,), {"spec": spec})(profile="fast")
     else:
@@ -278,10 +285,7 @@ def run_throughput(cfg, dump=lambda partial: None) -> dict:
                     )
                 )
             for name in getattr(cfg, "variants", ()):
-                if name not in VARIANTS:
-                    raise ValueError(
-                        f"unknown variant {name!r}; expected one of {sorted(VARIANTS)}"
-                    )
+                _variant_fields(name)
                 if task in getattr(cfg, "variant_tasks", ()) and batch in getattr(
                     cfg, "variant_batch_sizes", ()
                 ):
@@ -559,19 +563,20 @@ def run_fidelity(cfg) -> dict:
                 start = time.perf_counter()
                 ret, length = _our_returns(env, policy, starts)
                 ref_mean = float(np.mean(ref_ret))
+                rel = float((np.mean(ret) - ref_mean) / abs(ref_mean))
                 row[f"ours_{profile}"] = {
                     "mean_return": float(np.mean(ret)),
                     "std_return": float(np.std(ret)),
                     "mean_length": float(np.mean(length)),
-                    "relative_difference": float((np.mean(ret) - ref_mean) / abs(ref_mean)),
-                    "within_5_percent": bool(abs(np.mean(ret) - ref_mean) <= 0.05 * abs(ref_mean)),
-                    "within_2_percent": bool(abs(np.mean(ret) - ref_mean) <= 0.02 * abs(ref_mean)),
+                    "relative_difference": rel,
+                    "within_5_percent": abs(rel) <= 0.05,
+                    "within_2_percent": abs(rel) <= 0.02,
                     "returns": [float(r) for r in ret],
                     "seconds_incl_compile": time.perf_counter() - start,
                 }
                 print(
                     f"{task:28s} {policy:6s} {profile:9s} ours {np.mean(ret):9.2f}  C {ref_mean:9.2f}  "
-                    f"rel {row[f'ours_{profile}']['relative_difference']:+.3f}",
+                    f"rel {rel:+.3f}",
                     flush=True,
                 )
             out[task][policy] = row

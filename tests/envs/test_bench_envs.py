@@ -61,5 +61,5 @@ def test_mamujoco_variant_env_applies_its_profile():
     assert type(fast).spec.fast_profile.substeps_per_frame == 2
     assert full.mj_model.opt.timestep == pytest.approx(2 * fast.mj_model.opt.timestep)
     assert full.dt == pytest.approx(fast.dt)
-    with pytest.raises(KeyError):
+    with pytest.raises(ValueError, match="unknown variant 'nope'; expected one of"):
         bench._ours_env("mamujoco/ant_2x4", "variant_nope")
