@@ -1,7 +1,7 @@
 """Gold Miner throughput: our jitted tasks against the authors' Python game with its C++ bot.
 
     PYTHONPATH=$PWD python experiments/bench_envs_goldminer.py \\
-        [--authors PATH_TO_MAFIS_CHECKOUT --pybind11-include DIR] \\
+        [--authors PATH_TO_MAFIS_CHECKOUT] [--pybind11-include DIR] \\
         [--out experiments/results/bench_envs_goldminer_cpu.json]
 
 For each task and batch size B (1024, 16384), one jitted call runs a ``lax.scan`` of
@@ -81,7 +81,9 @@ def main():
     p.add_argument("--steps", type=int, default=20)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--authors", default=None, help="a LAMDA-RL/MAFIS checkout (optional)")
-    p.add_argument("--pybind11-include", default=None)
+    p.add_argument(
+        "--pybind11-include", default=None, help="default: the pybind11 package's headers"
+    )
     p.add_argument("--build", default="third_party/build")
     p.add_argument("--authors-episodes", type=int, default=20)
     p.add_argument("--out", default="experiments/results/bench_envs_goldminer_cpu.json")

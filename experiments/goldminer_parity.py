@@ -2,7 +2,7 @@
 episodes per task; distributions of the learners' and bots' scores and of episode lengths.
 
     PYTHONPATH=$PWD python experiments/goldminer_parity.py --authors PATH_TO_MAFIS_CHECKOUT \\
-        --pybind11-include DIR [--episodes 500]
+        [--pybind11-include DIR] [--episodes 500]
 
 writes ``experiments/results/goldminer_parity_cpu.json`` (per task and policy: means,
 standard deviations, the mean gap in standard errors, two-sample KS D and p).
@@ -29,7 +29,9 @@ from mafis_jax.hardware import device_name
 
 def ours(level: str, policy: str, episodes: int, seed: int) -> tuple[dict, float]:
     t0 = time.perf_counter()
-    metrics = authors.our_metrics(envs.make(f"goldminer/{level}"), policy, jax.random.key(seed), episodes)
+    metrics = authors.our_metrics(
+        envs.make(f"goldminer/{level}"), policy, jax.random.key(seed), episodes
+    )
     return metrics, time.perf_counter() - t0
 
 
@@ -58,7 +60,9 @@ def decisions(root, build, num_games) -> dict:
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--authors", required=True, help="a LAMDA-RL/MAFIS checkout")
-    p.add_argument("--pybind11-include", required=True)
+    p.add_argument(
+        "--pybind11-include", default=None, help="default: the pybind11 package's headers"
+    )
     p.add_argument("--build", default="third_party/build")
     p.add_argument("--episodes", type=int, default=500)
     p.add_argument("--seed", type=int, default=0)
@@ -82,7 +86,9 @@ def main():
     for level in args.levels:
         for policy in args.policies:
             a, t_ours = ours(level, policy, args.episodes, args.seed)
-            b, t_theirs = authors.their_metrics(args.authors, build, level, policy, args.episodes, args.seed)
+            b, t_theirs = authors.their_metrics(
+                args.authors, build, level, policy, args.episodes, args.seed
+            )
             rows = authors.compare(a, b)
             ok = all(r["ks_p"] > 0.01 and r["gap_in_se"] < 3 for r in rows.values())
             tasks[f"{level}/{policy}"] = dict(

@@ -32,10 +32,22 @@ SRC = Path("mafis_discrete") / "src"
 CPP_FILES = ("main.cpp", "boardgame.cpp", "player.cpp", "gold.cpp", "remote.cpp")
 
 
+def find_pybind11_include() -> str | None:
+    """pybind11's header folder: the ``pybind11`` package's, else ``$PYBIND11_INCLUDE``."""
+    try:
+        import pybind11
+
+        return pybind11.get_include()
+    except ImportError:
+        return os.environ.get("PYBIND11_INCLUDE")
+
+
 def build_miner_cpp(
-    authors: str | os.PathLike, out_dir: str | os.PathLike, pybind11_include: str
+    authors: str | os.PathLike, out_dir: str | os.PathLike, pybind11_include: str | None = None
 ) -> Path:
-    """Compile the authors' ``miner_cpp`` module into ``out_dir``; returns the folder."""
+    """Compile the authors' ``miner_cpp`` module into ``out_dir``; returns the folder.
+
+    ``pybind11_include`` defaults to :func:`find_pybind11_include`."""
     src = Path(authors) / SRC / "miner" / "heuristic" / "src"
     missing = [f for f in CPP_FILES if not (src / f).exists()]
     if missing:
@@ -45,13 +57,21 @@ def build_miner_cpp(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     target = out / ("miner_cpp" + sysconfig.get_config_var("EXT_SUFFIX"))
+    include = pybind11_include or find_pybind11_include()
     if not target.exists():
+        if include is None:
+            raise RuntimeError(
+                "building the authors' C++ bot needs pybind11's headers: pip install pybind11, "
+                "or set PYBIND11_INCLUDE (or pass the folder)"
+            )
         cmd = [
             "c++", "-O2", "-shared", "-fPIC", "-std=c++14",
-            f"-I{pybind11_include}", f"-I{sysconfig.get_paths()['include']}",
+            f"-I{include}", f"-I{sysconfig.get_paths()['include']}",
             *[str(src / f) for f in CPP_FILES], "-o", str(target),
         ]  # fmt: skip
-        subprocess.run(cmd, check=True, capture_output=True, text=True)
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode != 0:
+            raise RuntimeError(f"compiling the authors' C++ bot failed:\n{done.stderr[-2000:]}")
     return out
 
 
@@ -217,7 +237,9 @@ def our_metrics(env, policy: str, key, episodes: int) -> dict:
     return episode_metrics(out["scores"], kinds, out["length"])
 
 
-def their_metrics(authors, build, level: str, policy: str, episodes: int, seed: int) -> tuple[dict, float]:
+def their_metrics(
+    authors, build, level: str, policy: str, episodes: int, seed: int
+) -> tuple[dict, float]:
     """:func:`episode_metrics` of the authors' game (:func:`run_authors`) and its seconds."""
     r = run_authors(authors, build, level, policy, episodes, seed)
     rows = r["episodes"]

@@ -12,7 +12,7 @@ look-ahead and the other players' targets inside it are off; what remains:
   its last decision, then the previous count + 1 (113-116). ``stepLeft`` is 100 at its first
   decision and one less at each later one (= 100 - steps played).
 * A layered search from its cell (``find_gold``, 208-257): layers 0 .. stepLeft, cells with
-  view <= -50 blocked, move costs (needed / lost) gold 4/4, land 1/1, forest 20/13, traps
+  view <= -50 blocked (but its own cell), move costs (needed / lost) gold 4/4, land 1/1, forest 20/13, traps
   and swamps their view; rests inserted before a move by ``count_free_time`` (455-479) with
   gains 0 / 12 / 28 / 50 / 100; a cell keeps the fewest steps, then the most energy, then
   the first writer in the row-major scan. Here each layer relaxes all cells at once with
@@ -46,6 +46,17 @@ _OPPOSITE = (1, 0, 3, 2)
 # down is above (index - 21), of a move right to the left (-1), left (+1), up (+21).
 _SOURCE_ORDER = (3, 1, 0, 2)
 
+# The search keeps one i32 key per cell, ordered as the search prefers its labels: steps
+# (bits 16-22; 127 = not reached), then more energy (bits 6-15 hold 767 - energy, so energies
+# -256 .. 767 fit), then the candidate's rank (bits 3-5: 0 for the cell's label so far, 1-4
+# for the sources in ``_SOURCE_ORDER``), then the first action (bits 0-2). The best of a
+# cell's candidates is then one ``minimum``; the rank is cleared once the layer is done.
+_ST_SHIFT, _EN_SHIFT, _RANK_SHIFT = 16, 6, 3
+_EN_MAX, _EN_MASK = 767, 1023
+_NOT_REACHED = 127
+_EMPTY_KEY = _NOT_REACHED << _ST_SHIFT
+_RANK_CLEAR = ~(7 << _RANK_SHIFT)
+
 
 def view_map(state: G.GameState) -> jax.Array:
     """i32[9, 21]: the bot's view of the map (see the module docstring)."""
@@ -63,10 +74,17 @@ def _needs(view: jax.Array) -> tuple[jax.Array, jax.Array]:
     return need, lost
 
 
+def _gain(rests):
+    """Energy gained by ``rests`` (0..4) rests in a row: ``_INC[rests]`` without a gather."""
+    out = jnp.zeros_like(rests)
+    for r in range(1, 5):
+        out = jnp.where(rests == r, int(_INC[r]), out)
+    return out
+
+
 def _first_rest(energy, need):
     """Smallest r in 0..4 with energy + gain[r] > need (the ``while`` loops' exit)."""
-    inc = jnp.asarray(_INC)
-    return jnp.minimum(jnp.sum(energy[..., None] + inc <= need[..., None], axis=-1), 4)
+    return jnp.minimum(sum((energy + int(g) <= need).astype(jnp.int32) for g in _INC), 4)
 
 
 def _rest_find_gold(energy, need):
@@ -75,78 +93,79 @@ def _rest_find_gold(energy, need):
     return jnp.where(energy > need, 0, jnp.maximum(r0, _first_rest(energy, need)))
 
 
-def _relax(st, en, fa, stp, view, start, rest_rule):
-    """Relax every cell from the sources of layer ``stp`` at once."""
-    need, lost = _needs(view)
-    inc = jnp.asarray(_INC)
-    best_st, best_en, best_fa = st, en, fa
-    for d in _SOURCE_ORDER:
-        o = _OPPOSITE[d]
-        s_st = G.neighbour(st, o, -1)
-        s_en = G.neighbour(en, o, 0)
-        s_fa = G.neighbour(fa, o, 5)
-        s_start = G.neighbour(start, o, False)
-        ft = rest_rule(s_en, need)
-        n_st = stp + 1 + ft
-        n_en = s_en - lost + inc[ft]
-        n_fa = jnp.where(s_start, d, s_fa)
-        ok = (s_st == stp) & (st >= 0)
-        better = ok & ((n_st < best_st) | ((n_st == best_st) & (n_en > best_en)))
-        best_st = jnp.where(better, n_st, best_st)
-        best_en = jnp.where(better, n_en, best_en)
-        best_fa = jnp.where(better, n_fa, best_fa)
-    return best_st, best_en, best_fa
+def _layered_search(view, x, y, energy, step_left, rest_rule, stop_at_gold):
+    """The layered search of ``find_gold`` / ``player_target`` on packed keys.
 
+    Layer ``stp`` relaxes every cell from the cells whose steps equal ``stp`` (those are
+    final by then: a source of layer ``s`` only writes steps > ``s``). A candidate replaces a
+    cell's label only if it has fewer steps, or as many and more energy; on a full tie the
+    label so far wins, then the earlier source of the row-major scan.
 
-def _init_search(view, x, y, energy):
+    Returns:
+        (layers run i32[], steps i32[9, 21], energy i32[9, 21], first action i32[9, 21],
+        gold found bool[]): with ``stop_at_gold`` the loop ends after the first layer that
+        holds gold.
+    """
     ys, xs = jnp.meshgrid(jnp.arange(G.HEIGHT), jnp.arange(G.WIDTH), indexing="ij")
     start = (xs == x) & (ys == y)
-    st = jnp.where(view <= -50, _BLOCKED, _UNREACHED)
-    st = jnp.where(start, 0, st).astype(jnp.int32)
-    en = jnp.where(start, energy, 0).astype(jnp.int32)
-    fa = jnp.full((G.HEIGHT, G.WIDTH), 5, jnp.int32)
-    return start, st, en, fa
+    open_ = (view > -50) | start
+    need, lost = _needs(view)
+    source_is_start = [G.neighbour(start, _OPPOSITE[d], False) for d in _SOURCE_ORDER]
+    start_key = (_EN_MAX - energy) << _EN_SHIFT | 5
+    key = jnp.where(start, start_key, _EMPTY_KEY).astype(jnp.int32)
+
+    def relax(stp, key):
+        best = key
+        for rank, d in enumerate(_SOURCE_ORDER, start=1):
+            src = G.neighbour(key, _OPPOSITE[d], _EMPTY_KEY)
+            src_en = _EN_MAX - ((src >> _EN_SHIFT) & _EN_MASK)
+            rests = rest_rule(src_en, need)
+            n_en = src_en - lost + _gain(rests)
+            n_fa = jnp.where(source_is_start[rank - 1], d, src & 7)
+            cand = (
+                (stp + 1 + rests) << _ST_SHIFT
+                | (_EN_MAX - n_en) << _EN_SHIFT
+                | rank << _RANK_SHIFT
+                | n_fa
+            )
+            best = jnp.minimum(best, jnp.where((src >> _ST_SHIFT) == stp, cand, _EMPTY_KEY))
+        return jnp.where(open_, best & _RANK_CLEAR, key)
+
+    def cond(c):
+        stp, key, found = c
+        st = key >> _ST_SHIFT
+        pending = jnp.any((st >= stp) & (st < _NOT_REACHED) & open_)
+        return (stp <= step_left) & pending & ~found
+
+    def body(c):
+        stp, key, _ = c
+        found = jnp.any(((key >> _ST_SHIFT) == stp) & (view > 0)) if stop_at_gold else False
+        return stp + 1, relax(stp, key), jnp.asarray(found)
+
+    stp, key, found = jax.lax.while_loop(cond, body, (jnp.int32(0), key, jnp.asarray(False)))
+    st = key >> _ST_SHIFT
+    reached = open_ & (st != _NOT_REACHED)
+    steps = jnp.where(reached, st, jnp.where(open_, _UNREACHED, _BLOCKED))
+    en = jnp.where(reached, _EN_MAX - ((key >> _EN_SHIFT) & _EN_MASK), 0)
+    fa = jnp.where(reached, key & 7, 5)
+    return stp, steps, en, fa, found
 
 
 def find_gold_search(view, x, y, energy, step_left):
     """``find_gold``'s layered search: (steps i32[9, 21], energy i32[9, 21], first action
     i32[9, 21]); 10000 = not reached, -3 = blocked; first action 5 at the start cell."""
-    start, st, en, fa = _init_search(view, x, y, energy)
-
-    def cond(c):
-        stp, st, _, _ = c
-        return (stp <= step_left) & jnp.any((st >= stp) & (st < _UNREACHED))
-
-    def body(c):
-        stp, st, en, fa = c
-        st, en, fa = _relax(st, en, fa, stp, view, start, _rest_find_gold)
-        return stp + 1, st, en, fa
-
-    _, st, en, fa = jax.lax.while_loop(cond, body, (jnp.int32(0), st, en, fa))
+    _, st, en, fa, _ = _layered_search(view, x, y, energy, step_left, _rest_find_gold, False)
     return st, en, fa
 
 
 def player_target(view, x, y, energy, step_left):
     """``player_target`` (bots.py 145-206): (steps i32[] to its target + 1, or -1;
     target flat cell i32[]). The richest gold of the first layer holding gold."""
-    start, st, en, fa = _init_search(view, x, y, energy)
-    flat_view = view.reshape(-1)
-
-    def cond(c):
-        stp, st, _, found, _ = c
-        return (stp <= step_left) & ~found & jnp.any((st >= stp) & (st < _UNREACHED))
-
-    def body(c):
-        stp, st, en, _, _ = c
-        layer_gold = ((st == stp) & (view > 0)).reshape(-1)
-        found = jnp.any(layer_gold)
-        target = jnp.argmax(jnp.where(layer_gold, flat_view, -1))
-        st, en, _ = _relax(st, en, fa, stp, view, start, _first_rest)
-        return stp + 1, st, en, found, target.astype(jnp.int32)
-
-    init = (jnp.int32(0), st, en, jnp.asarray(False), jnp.int32(-1))
-    stp, _, _, found, target = jax.lax.while_loop(cond, body, init)
-    # Found in layer s = stp - 1; returned as s + 1 only if the loop reaches layer s + 1.
+    stp, st, _, _, found = _layered_search(view, x, y, energy, step_left, _first_rest, True)
+    # Found in layer s = stp - 1 (whose cells the later relaxation leaves as they were);
+    # returned as s + 1 only if the loop reaches layer s + 1.
+    layer_gold = ((st == stp - 1) & (view > 0)).reshape(-1)
+    target = jnp.argmax(jnp.where(layer_gold, view.reshape(-1), -1)).astype(jnp.int32)
     ok = found & (stp <= step_left)
     return jnp.where(ok, stp, -1), jnp.where(ok, target, -1)
 

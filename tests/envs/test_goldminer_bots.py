@@ -1,5 +1,6 @@
-"""The three Gold Miner bots on hand-made maps, and the DeepMind bot's path search against a
-brute-force enumeration of shortest paths. (Decision-by-decision agreement with the authors'
+"""The three Gold Miner bots on hand-made maps, the DeepMind bot's path search against a
+brute-force enumeration of shortest paths, and BlackPanther's layered searches against a
+cell-by-cell scan. (Decision-by-decision agreement with the authors'
 own bots is in test_goldminer_parity.py, which needs their checkout.)"""
 
 from __future__ import annotations
@@ -12,7 +13,12 @@ import numpy as np
 import pytest
 
 from envs.goldminer import game as G
-from envs.goldminer.blackpanther import blackpanther_action, craft_plan
+from envs.goldminer.blackpanther import (
+    blackpanther_action,
+    craft_plan,
+    find_gold_search,
+    player_target,
+)
 from envs.goldminer.deepmind import count_turns, deepmind_decision, least_damage_paths
 from envs.goldminer.greedy import greedy_action
 
@@ -83,6 +89,69 @@ def test_count_turns_rules():
                 e += 12
         e -= d
     np.testing.assert_array_equal(cnt, [4, c])
+
+
+def _scan(view, x0, y0, energy, step_left, find_gold):
+    """BlackPanther's layered search (bots.py 145-257) spelled out cell by cell: layers in
+    order, sources in row-major order, a label replaced only by fewer steps or as many and
+    more energy. Returns (steps, energy, first action) as the jitted search does, or, for
+    ``player_target`` (find_gold False), (steps to the target + 1, flat target) or (-1, -1)."""
+    gains = [0, 12, 28, 50, 100]
+    h, w = view.shape
+    step = np.where(view <= -50, -3, 10000)
+    step[y0, x0] = 0
+    en = np.zeros_like(step)
+    en[y0, x0] = energy
+    first = np.full_like(step, 5)
+    target, target_gold = (-1, -1), -10000
+    for stp in range(step_left + 1):
+        if not find_gold and target_gold > 0:
+            return stp, target[1] * w + target[0]
+        for y, x in itertools.product(range(h), range(w)):
+            if step[y, x] != stp:
+                continue
+            if not find_gold and view[y, x] > max(target_gold, 0):
+                target, target_gold = (x, y), view[y, x]
+            for d in range(4):
+                nx, ny = x + int(G.DX[d]), y + int(G.DY[d])
+                if not (0 <= nx < w and 0 <= ny < h) or step[ny, nx] < 0:
+                    continue
+                v = view[ny, nx]
+                need, lost = (
+                    (4, 4) if v > 0 else (1, 1) if v == 0 else (20, 13) if v == -1 else (-v, -v)
+                )
+                e = en[y, x]
+                rests = 0
+                if find_gold and e <= need:  # count_free_time(e, 50, 0, need)
+                    rests = 3 if e < 8 else 2 if e < 26 else 0
+                while e + gains[rests] <= need:
+                    rests += 1
+                n_step, n_en = stp + 1 + rests, e - lost + gains[rests]
+                if n_step < step[ny, nx] or (n_step == step[ny, nx] and n_en > en[ny, nx]):
+                    step[ny, nx], en[ny, nx] = n_step, n_en
+                    first[ny, nx] = d if (x, y) == (x0, y0) else first[y, x]
+    if not find_gold:
+        return -1, -1
+    return step, en, first
+
+
+def test_blackpanther_searches_match_a_cell_by_cell_scan():
+    rng = np.random.default_rng(3)
+    codes = np.array([0, 0, 0, -1, -1, -10, -5, -20, -40, -100, 50, 300, 1250])
+    fg, pt = jax.jit(find_gold_search), jax.jit(player_target)
+    for trial in range(12):
+        view = rng.choice(codes, size=(G.HEIGHT, G.WIDTH)).astype(np.int32)
+        x, y = int(rng.integers(G.WIDTH)), int(rng.integers(G.HEIGHT))
+        energy = int(rng.choice([1, 3, 7, 15, 30, 50]))
+        step_left = int(rng.choice([3, 20, 100]))
+        args = (jnp.asarray(view), jnp.int32(x), jnp.int32(y), jnp.int32(energy), step_left)
+        want = _scan(view, x, y, energy, step_left, find_gold=True)
+        for name, got, ref in zip(
+            ("steps", "energy", "first action"), fg(*args), want, strict=True
+        ):
+            np.testing.assert_array_equal(np.asarray(got), ref, err_msg=f"trial {trial}: {name}")
+        got_pt = tuple(int(v) for v in pt(*args))
+        assert got_pt == _scan(view, x, y, energy, step_left, find_gold=False), trial
 
 
 def test_craft_plan_matches_the_recursion():

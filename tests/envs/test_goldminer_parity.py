@@ -38,18 +38,9 @@ pytestmark = [
 EPISODES = int(os.environ.get("MAFIS_PARITY_EPISODES", "500"))
 
 
-def _pybind11_include() -> str | None:
-    try:
-        import pybind11
-
-        return pybind11.get_include()
-    except ImportError:
-        return os.environ.get("PYBIND11_INCLUDE")
-
-
 @pytest.fixture(scope="module")
 def build(tmp_path_factory):
-    include = _pybind11_include()
+    include = authors.find_pybind11_include()
     if include is None:
         pytest.skip("pybind11 not installed and PYBIND11_INCLUDE not set")
     return authors.build_miner_cpp(
@@ -96,7 +87,9 @@ def test_deepmind_decisions_match_authors(their_bots, hard_states):
 @pytest.mark.parametrize("policy", ["random", "craft_nearest"])
 @pytest.mark.parametrize("level", ["easy", "medium", "hard"])
 def test_score_and_length_distributions_match_authors(build, level, policy):
-    theirs, _ = authors.their_metrics(os.environ["MAFIS_AUTHORS"], build, level, policy, EPISODES, 0)
+    theirs, _ = authors.their_metrics(
+        os.environ["MAFIS_AUTHORS"], build, level, policy, EPISODES, 0
+    )
     ours = authors.our_metrics(envs.make(f"goldminer/{level}"), policy, jax.random.key(1), EPISODES)
     stats = authors.compare(ours, theirs)
     bad = {k: v for k, v in stats.items() if not (v["ks_p"] > 0.01 and v["gap_in_se"] < 3)}
