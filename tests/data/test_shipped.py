@@ -136,7 +136,7 @@ PAPER_GOLDMINER = {"goldminer_easy": 4810.0, "goldminer_medium": 4815.0, "goldmi
 BELOW_PAPER_GOLDMINER: dict[str, str] = {
     "goldminer_easy": "MAPPO trained 25.6M env steps on 2 CPU cores (20 min): 4625 on its demonstrations",
     "goldminer_medium": "MAPPO trained 39.7M env steps on 2 CPU cores (77 min): 4626 on its demonstrations",
-    "goldminer_hard": "MAPPO trained 11.3M env steps on 2 CPU cores (72 min): 3949 on its demonstrations",
+    "goldminer_hard": "MAPPO trained 30.7M env steps on 2 CPU cores (127 min): 4127 on its demonstrations",
 }
 
 
