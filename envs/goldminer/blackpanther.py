@@ -12,11 +12,11 @@ look-ahead and the other players' targets inside it are off; what remains:
   its last decision, then the previous count + 1 (113-116). ``stepLeft`` is 100 at its first
   decision and one less at each later one (= 100 - steps played).
 * A layered search from its cell (``find_gold``, 208-257): layers 0 .. stepLeft, cells with
-  view <= -50 blocked (but its own cell), move costs (needed / lost) gold 4/4, land 1/1, forest 20/13, traps
-  and swamps their view; rests inserted before a move by ``count_free_time`` (455-479) with
-  gains 0 / 12 / 28 / 50 / 100; a cell keeps the fewest steps, then the most energy, then
-  the first writer in the row-major scan. Here each layer relaxes all cells at once with
-  that order of preference, which is the same result.
+  view <= -50 blocked (its own cell excepted), move costs (needed / lost) gold 4/4, land 1/1,
+  forest 20/13, traps and swamps their view; rests inserted before a move by
+  ``count_free_time`` (455-479) with gains 0 / 12 / 28 / 50 / 100; a cell keeps the fewest
+  steps, then the most energy, then the first writer in the row-major scan. Here each layer
+  relaxes all cells at once with that order of preference, which is the same result.
 * The target (283-336): among golds reached in fewer than stepLeft steps, the first
   maximum of ``gold_craft / (steps to reach + steps to craft)`` from the ``craft``
   simulation (348-370), compared by cross-multiplication as the original does; its action
