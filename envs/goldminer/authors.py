@@ -57,8 +57,8 @@ def build_miner_cpp(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     target = out / ("miner_cpp" + sysconfig.get_config_var("EXT_SUFFIX"))
-    include = pybind11_include or find_pybind11_include()
     if not target.exists():
+        include = pybind11_include or find_pybind11_include()
         if include is None:
             raise RuntimeError(
                 "building the authors' C++ bot needs pybind11's headers: pip install pybind11, "

@@ -129,12 +129,13 @@ def _layered_search(view, x, y, energy, step_left, rest_rule, stop_at_gold):
                 | n_fa
             )
             best = jnp.minimum(best, jnp.where((src >> _ST_SHIFT) == stp, cand, _EMPTY_KEY))
+        # Blocked cells keep the empty key, so they never count as reached or pending.
         return jnp.where(open_, best & _RANK_CLEAR, key)
 
     def cond(c):
         stp, key, found = c
         st = key >> _ST_SHIFT
-        pending = jnp.any((st >= stp) & (st < _NOT_REACHED) & open_)
+        pending = jnp.any((st >= stp) & (st < _NOT_REACHED))
         return (stp <= step_left) & pending & ~found
 
     def body(c):
@@ -144,7 +145,7 @@ def _layered_search(view, x, y, energy, step_left, rest_rule, stop_at_gold):
 
     stp, key, found = jax.lax.while_loop(cond, body, (jnp.int32(0), key, jnp.asarray(False)))
     st = key >> _ST_SHIFT
-    reached = open_ & (st != _NOT_REACHED)
+    reached = st != _NOT_REACHED
     steps = jnp.where(reached, st, jnp.where(open_, _UNREACHED, _BLOCKED))
     en = jnp.where(reached, _EN_MAX - ((key >> _EN_SHIFT) & _EN_MASK), 0)
     fa = jnp.where(reached, key & 7, 5)
@@ -173,7 +174,6 @@ def player_target(view, x, y, energy, step_left):
 def craft_plan(gold, energy, step_left):
     """``craft`` (bots.py 348-370) unrolled, elementwise on i32[K] arrays:
     (gold crafted, energy left, craft steps; rest turns are not counted, as there)."""
-    inc = jnp.asarray(_INC)
 
     def cond(c):
         return ~jnp.all(c[-1])
@@ -197,7 +197,7 @@ def craft_plan(gold, energy, step_left):
         acc_g = jnp.where(go, acc_g + s2 * 50 + 50 - lanc, acc_g)
         acc_s = jnp.where(go, acc_s + s2, acc_s)
         gold = jnp.where(go, units2 * 50 + 50 - lanc, gold)
-        e = jnp.where(go, jnp.minimum(e2 + inc[ft], 50), e)
+        e = jnp.where(go, jnp.minimum(e2 + _gain(ft), 50), e)
         left = jnp.where(go, left2 - ft, left)
         return gold, e, left, acc_g, acc_s, out_g, out_e, out_s, done | ret
 
