@@ -280,6 +280,27 @@ def test_host_loop_resumes_online_runs_exactly_and_load_policy_opens_them(tmp_pa
         run_training(run, algo, demos, tmp_path / "a", config=offline, quiet=True)
 
 
+def test_run_whose_replay_cannot_fit_is_refused_before_anything_is_written(tmp_path):
+    from mafis_jax.hardware import available_memory_bytes
+    from mafis_jax.train import RunMemoryError
+    from mafis_jax.train.loop import check_memory
+
+    env, spec, cfg, algo, explore, demos, online = _setup(True)
+    free = available_memory_bytes()
+    assert free is not None and free > 0  # CPU: the host's MemAvailable
+    row = buffers.empty_transition(spec)
+    row_bytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(row))
+    huge = dataclasses.replace(online, buffer_capacity=int(free // row_bytes) + 1)  # one seed's replay > free
+    program = online_program(algo, explore, env, huge)
+    run = RunConfig(num_updates=2, num_seeds=2, updates_per_chunk=2, eval_every=0, eval_episodes=0)
+    with pytest.raises(RunMemoryError, match=r"largest leaf .*buffer.*--online.buffer-capacity"):
+        run_training(run, algo, demos, tmp_path / "run", quiet=True, program=program)
+    assert not (tmp_path / "run").exists()
+    shape = jax.eval_shape(jax.vmap(program.init, in_axes=(0, None)), jax.random.split(jax.random.key(0), 2), demos)
+    total = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shape))
+    assert check_memory(shape, 2, None) == total > 2 * free  # no budget known: sized, not refused
+
+
 def test_cli_online_refuses_an_offline_only_method(capsys):
     from mafis_jax.train_cli import main
 

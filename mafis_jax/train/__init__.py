@@ -5,7 +5,7 @@
 * :mod:`mafis_jax.train.online` — online MAFIS: environments and a replay buffer inside the
   compiled chunk.
 * :mod:`mafis_jax.train.loop` — the host loop :func:`run_training`: logging, evaluation,
-  checkpoints, resume.
+  checkpoints, resume, and a refusal of runs whose state would not fit in memory.
 
 The run directory's record (config.json) and when a run resumes are :mod:`mafis_jax.runs`.
 """
@@ -20,7 +20,7 @@ from mafis_jax.train.core import (
     seed_keys,
     split_root,
 )
-from mafis_jax.train.loop import NonFiniteLossError, TrainResult, run_training
+from mafis_jax.train.loop import NonFiniteLossError, RunMemoryError, TrainResult, run_training
 from mafis_jax.train.online import (
     OnlineState,
     make_online_init,
@@ -30,6 +30,7 @@ from mafis_jax.train.online import (
 
 __all__ = [
     "NonFiniteLossError",
+    "RunMemoryError",
     "ConfigMismatchError",
     "RunKeys",
     "TrainResult",

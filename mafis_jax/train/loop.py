@@ -11,6 +11,7 @@ Checkpoints hold the algorithm's TrainState **stacked over seeds** (leading axis
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -24,16 +25,69 @@ import numpy as np
 from mafis_jax import checkpoint as ckpt
 from mafis_jax.config import RunConfig
 from mafis_jax.evaluate import make_seed_evaluator, summarize, write_eval
+from mafis_jax.hardware import available_memory_bytes
 from mafis_jax.logging import MetricsLogger, progress_bar
 from mafis_jax.runs import ONLINE_DIR, RunRecord, check_resumable, data_fingerprint, write_record
 from mafis_jax.sharding import seed_placement
 from mafis_jax.train.core import TrainProgram, offline_program, seed_keys, split_root
 
-__all__ = ["NonFiniteLossError", "TrainResult", "run_training"]
+__all__ = ["NonFiniteLossError", "RunMemoryError", "TrainResult", "check_memory", "run_training"]
 
 
 class NonFiniteLossError(RuntimeError):
     """Training produced a non-finite loss or parameters; the run stopped (see message)."""
+
+
+class RunMemoryError(ValueError):
+    """A run's state would not fit the memory of the devices it runs on (see message)."""
+
+
+PEAK_STATE_FACTOR = 3.0
+"""Peak memory of a run as a multiple of its training state (all seeds). Online runs hold
+their replay in the state, and XLA's working copies and the checkpoint's host copy come on
+top. Measured on 2 CPU cores: SMACv2 terran_10_vs_11 online with 5 seeds and 1000-episode
+replays (a 7.7 GB state) was killed by the kernel at 24 GB resident; terran_5_vs_5 with 2
+seeds and 2000 episodes (1.6 GB) peaked 2.6 GB above the same run with 10 episodes."""
+
+SKIP_MEMORY_CHECK = "MAFIS_SKIP_MEMORY_CHECK"
+"""Environment variable: set to 1 to start a run that :func:`check_memory` refuses."""
+
+
+def _leaf_bytes(leaf) -> int:
+    return int(np.prod(leaf.shape)) * np.dtype(leaf.dtype).itemsize
+
+
+def check_memory(state_shape: Any, num_seeds: int, available: int | None, where: str = "the device") -> int:
+    """Refuse a run whose training state will not fit before allocating it.
+
+    Args:
+        state_shape: the stacked state's shapes (``jax.eval_shape`` of the vmapped init).
+        num_seeds: seeds in it (for the message).
+        available: bytes free on the devices (:func:`mafis_jax.hardware.available_memory_bytes`);
+            None skips the check.
+        where: the devices, for the message.
+    Returns:
+        The state's size in bytes.
+    Raises:
+        RunMemoryError: ``PEAK_STATE_FACTOR`` times the state exceeds ``available``; the
+            message names the largest leaf and what to lower.
+    """
+    leaves = jax.tree_util.tree_flatten_with_path(state_shape)[0]
+    sizes = [(_leaf_bytes(x), jax.tree_util.keystr(path)) for path, x in leaves if hasattr(x, "shape")]
+    total = sum(b for b, _ in sizes)
+    if available is None or os.environ.get(SKIP_MEMORY_CHECK) == "1":
+        return total
+    if PEAK_STATE_FACTOR * total > available:
+        big, name = max(sizes)
+        gb = lambda b: f"{b / 1e9:.2f} GB"
+        raise RunMemoryError(
+            f"the training state of {num_seeds} seed(s) takes {gb(total)} (largest leaf {name}: "
+            f"{gb(big)}); a run peaks near {PEAK_STATE_FACTOR:g}x its state, {gb(PEAK_STATE_FACTOR * total)}, "
+            f"but {where} has {gb(available)} free. Lower the replay capacity "
+            f"(--online.buffer-capacity; experiments.online --buffer-capacity) or train fewer seeds "
+            f"at once; set {SKIP_MEMORY_CHECK}=1 to try anyway"
+        )
+    return total
 
 
 
@@ -139,6 +193,10 @@ def run_training(
     keys = placement.shard(jax.vmap(split_root)(seed_keys(run_cfg) if root_keys is None else root_keys))
     program = program or offline_program(algo)
     init_fn = jax.jit(jax.vmap(program.init, in_axes=(0, None)))
+    target = jax.eval_shape(init_fn, keys.init, data)
+    devices = placement.mesh.devices.flatten().tolist() if placement.mesh is not None else jax.devices()[:1]
+    where = "this host's RAM" if devices[0].platform == "cpu" else f"{len(devices)} {devices[0].platform} device(s)"
+    check_memory(target, run_cfg.num_seeds, available_memory_bytes(devices), where=where)
     learner_of = program.learner  # structural: works on the stacked carry
 
     def save(step, state):
@@ -159,7 +217,6 @@ def run_training(
         start = 0
     else:
         check_resumable(run_dir, record)
-        target = jax.eval_shape(init_fn, keys.init, data)
         state = ckpt.restore_checkpoint(run_dir, learner_of(target), start)
         if program.rest is not None:
             rest = ckpt.restore_checkpoint(run_dir / ONLINE_DIR, program.rest(target), start)
