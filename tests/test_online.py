@@ -299,6 +299,8 @@ def test_run_whose_replay_cannot_fit_is_refused_before_anything_is_written(tmp_p
     shape = jax.eval_shape(jax.vmap(program.init, in_axes=(0, None)), jax.random.split(jax.random.key(0), 2), demos)
     total = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shape))
     assert check_memory(shape, 2, None) == total > 2 * free  # no budget known: sized, not refused
+    keys = jax.eval_shape(lambda: jax.random.split(jax.random.key(0), 3))  # typed keys are sized too
+    assert check_memory({"keys": keys, "x": jax.ShapeDtypeStruct((4,), jnp.float32)}, 1, free) == 3 * 8 + 16
 
 
 def test_cli_online_refuses_an_offline_only_method(capsys):

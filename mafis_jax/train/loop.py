@@ -54,7 +54,7 @@ SKIP_MEMORY_CHECK = "MAFIS_SKIP_MEMORY_CHECK"
 
 
 def _leaf_bytes(leaf) -> int:
-    return int(np.prod(leaf.shape)) * np.dtype(leaf.dtype).itemsize
+    return int(np.prod(leaf.shape)) * leaf.dtype.itemsize  # typed PRNG keys: their key data's bytes
 
 
 def check_memory(state_shape: Any, num_seeds: int, available: int | None, where: str = "the device") -> int:
