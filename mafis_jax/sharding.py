@@ -177,8 +177,13 @@ class SeedPlacement:
     note: str | None = None
 
     @property
+    def devices(self) -> list[jax.Device]:
+        """The devices that hold the seeds (no mesh: the default device)."""
+        return jax.devices()[:1] if self.mesh is None else list(self.mesh.devices.flat)
+
+    @property
     def num_devices(self) -> int:
-        return 1 if self.mesh is None else int(self.mesh.devices.size)
+        return len(self.devices)
 
     def shard(self, tree: Any) -> Any:
         """Seed-stacked pytree -> device arrays, leading axis split over the mesh."""

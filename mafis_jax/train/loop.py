@@ -90,7 +90,6 @@ def check_memory(state_shape: Any, num_seeds: int, available: int | None, where:
     return total
 
 
-
 def _policy_params(algo, state):
     fn = getattr(algo, "policy_params", None)
     return fn(state) if fn is not None else state.params
@@ -194,7 +193,7 @@ def run_training(
     program = program or offline_program(algo)
     init_fn = jax.jit(jax.vmap(program.init, in_axes=(0, None)))
     target = jax.eval_shape(init_fn, keys.init, data)
-    devices = placement.mesh.devices.flatten().tolist() if placement.mesh is not None else jax.devices()[:1]
+    devices = placement.devices
     where = "this host's RAM" if devices[0].platform == "cpu" else f"{len(devices)} {devices[0].platform} device(s)"
     check_memory(target, run_cfg.num_seeds, available_memory_bytes(devices), where=where)
     learner_of = program.learner  # structural: works on the stacked carry
