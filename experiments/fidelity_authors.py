@@ -63,6 +63,16 @@ RESULTS = REPO / "experiments" / "results"
 T0 = time.time()
 
 
+def trained_on(before: str | None) -> str:
+    """The devices a run has trained on, in order: this process's device appended to those its
+    checkpoint names (``"A, then B"`` after a resume elsewhere), so a row assembled on another
+    machine still names where its updates ran."""
+    from mafis_jax.hardware import device_name
+
+    now = device_name()
+    return now if before in (None, now) or before.endswith(f"then {now}") else f"{before}, then {now}"
+
+
 def log(*a):
     print(f"[{time.time() - T0:7.1f}s]", *a, flush=True)
 
@@ -395,13 +405,13 @@ def run_authors(task, env, spec, demos, seed, a, evaluator: Evaluator, ckpt_dir:
     pol.set_data(demos)
     _CURRENT.update(policy=pol, act_dim=spec.act_dim, num_actions=spec.num_actions)
     path = ckpt_dir / f"{task.replace('/', '_')}_authors_{a.shapes}_s{seed}.pt"
-    done, curves, secs = 0, {"sampled": [], "greedy": []} if discrete else {"cont": []}, 0.0
+    done, curves, secs, device = 0, {"sampled": [], "greedy": []} if discrete else {"cont": []}, 0.0, None
     if path.is_file():
         d = torch.load(path, weights_only=False, map_location=dev)
         pol.load_state_dict(d["state"])
-        torch.set_rng_state(d["torch_rng"])
+        torch.set_rng_state(d["torch_rng"].cpu())  # map_location moved it to dev
         np.random.set_state(d["np_rng"])
-        done, curves, secs = d["done"], d["curves"], d["seconds"]
+        done, curves, secs, device = d["done"], d["curves"], d["seconds"], d.get("device")
         log(f"{task} authors seed {seed}: resumed at {done}")
     for p in points(a.updates, a.eval_every):
         if p < done or (p == done and any(c and c[-1][0] == p for c in curves.values())):
@@ -411,16 +421,17 @@ def run_authors(task, env, spec, demos, seed, a, evaluator: Evaluator, ckpt_dir:
             pol.update()
             done += 1
         secs += time.time() - t
+        device = trained_on(device) if p else device
         for mode in curves:
             curves[mode].append([p, evaluator.run_authors(mode, seed, p)])
         log(f"{task} authors seed {seed} update {p}: " + ", ".join(f"{m} {c[-1][1]:.2f}" for m, c in curves.items()),
             f"({secs / max(done, 1):.3f} s/update)")
         ckpt_dir.mkdir(parents=True, exist_ok=True)
         torch.save({"state": pol.state_dict(), "torch_rng": torch.get_rng_state(), "np_rng": np.random.get_state(),
-                    "done": done, "curves": curves, "seconds": secs}, path)
-        if a.time_limit_s and time.time() - T0 > a.time_limit_s:
+                    "done": done, "curves": curves, "seconds": secs, "device": device}, path)
+        if p < a.updates and a.time_limit_s and time.time() - T0 > a.time_limit_s:
             return None
-    row = dict(curve=curves["sampled" if discrete else "cont"], seconds_per_update=secs / max(done, 1),
+    row = dict(curve=curves["sampled" if discrete else "cont"], seconds_per_update=secs / max(done, 1), device=device,
                torch=torch.__version__, torch_device=dev)
     if discrete:
         row.update(curve_sampled=curves["sampled"], curve_greedy=curves["greedy"],
@@ -465,10 +476,11 @@ def run_ours(task, env, spec, demos, seeds, impl, a, evaluator: Evaluator, ckpt_
     data = jax.device_put(demos)
     keys = jax.vmap(split_root)(jax.vmap(jax.random.key)(jnp.asarray(seeds)))
     path = ckpt_dir / f"{task.replace('/', '_')}_{impl}_{a.shapes}_s{'-'.join(map(str, seeds))}.pkl"
-    state, done, curves, secs = None, 0, {m: [] for m in modes}, 0.0
+    state, done, curves, secs, device = None, 0, {m: [] for m in modes}, 0.0, None
     if path.is_file():
         d = pickle.loads(path.read_bytes())
         state, done, curves, secs = jax.tree.map(jnp.asarray, d["state"]), d["done"], d["curves"], d["seconds"]
+        device = d.get("device")
         log(f"{task} {impl}: resumed at {done}")
     else:
         state = jax.jit(jax.vmap(algo.init, in_axes=(0, None)))(keys.init, data)
@@ -485,6 +497,7 @@ def run_ours(task, env, spec, demos, seeds, impl, a, evaluator: Evaluator, ckpt_
             jax.block_until_ready(state)
             secs += time.time() - t
             done = p
+            device = trained_on(device)
         params = jax.vmap(algo.policy_params)(state)
         ek = jnp.stack([eval_key(s, p) for s in seeds])
         for m, alg in modes.items():
@@ -493,13 +506,13 @@ def run_ours(task, env, spec, demos, seeds, impl, a, evaluator: Evaluator, ckpt_
         log(f"{task} {impl} update {p}: {np.round(curves['own'][-1][1], 2).tolist()} ({secs / max(done, 1):.3f} s/update, {len(seeds)} seeds)")
         ckpt_dir.mkdir(parents=True, exist_ok=True)
         path.write_bytes(pickle.dumps({"state": jax.tree.map(np.asarray, state), "done": done, "curves": curves,
-                                       "seconds": secs}))
-        if a.time_limit_s and time.time() - T0 > a.time_limit_s:
+                                       "seconds": secs, "device": device}))
+        if p < a.updates and a.time_limit_s and time.time() - T0 > a.time_limit_s:
             return None
     out = {}
     for i, s in enumerate(seeds):
         per = {m: [[u, v[i]] for u, v in c] for m, c in curves.items()}
-        row = dict(curve=per["own"], seconds_per_update=secs / max(done, 1) / len(seeds),
+        row = dict(curve=per["own"], seconds_per_update=secs / max(done, 1) / len(seeds), device=device,
                    algo_config=cfg.to_dict())
         if spec.is_discrete:
             row.update(curve_sampled=per["sample"], curve_greedy=per["greedy"],
@@ -519,9 +532,10 @@ def partial_rows(task: str, impl: str, seeds: list[int], a, device: str) -> list
             path = a.runs_dir / f"{name}_authors_{a.shapes}_s{s}.pt"
             if not path.is_file():
                 continue
-            c = torch.load(path, weights_only=False, map_location="cpu")["curves"]
+            d = torch.load(path, weights_only=False, map_location="cpu")
+            c = d["curves"]
             own = c.get("sampled", c.get("cont"))
-            row = dict(curve=own)
+            row = dict(curve=own, device=d.get("device") or device, seconds_per_update=d["seconds"] / max(d["done"], 1))
             if "greedy" in c:
                 row.update(curve_sampled=c["sampled"], curve_greedy=c["greedy"], final_return_greedy=c["greedy"][-1][1])
             rows.append((s, row))
@@ -532,14 +546,15 @@ def partial_rows(task: str, impl: str, seeds: list[int], a, device: str) -> list
             curves = d["curves"]
             for i, s in enumerate(seeds):
                 per = {m: [[u, v[i]] for u, v in c] for m, c in curves.items()}
-                row = dict(curve=per["own"])
+                row = dict(curve=per["own"], device=d.get("device") or device,
+                           seconds_per_update=d["seconds"] / max(d["done"], 1) / len(seeds))
                 if "greedy" in per:
                     row.update(curve_sampled=per["sample"], curve_greedy=per["greedy"],
                                final_return_greedy=per["greedy"][-1][1])
                 rows.append((s, row))
     return [dict(task=task, implementation=impl, seed=s, updates=r["curve"][-1][0], planned_updates=a.updates,
                  partial=r["curve"][-1][0] < a.updates, shapes=a.shapes, eval_episodes=a.eval_episodes, final_return=r["curve"][-1][1],
-                 device=device, **r) for s, r in rows if r["curve"]]
+                 **r) for s, r in rows if r["curve"]]
 
 
 # ---- plot --------------------------------------------------------------------------------------
@@ -562,6 +577,8 @@ def plot(task: str, rows: list[dict], out: Path) -> None:
             ys = np.array([[v for _, v in r[key]] for r in rs if len(r[key]) == len(xs)])
             m, sd = ys.mean(0), ys.std(0)
             lab = f"{impl} ({'greedy' if key == 'curve_greedy' else rs[0].get('execution_label', 'own rule')}, {len(ys)} seeds)"
+            if any(r.get("partial") for r in rs):
+                lab += f", stopped at {xs[-1]} of {rs[0]['planned_updates']} updates"
             ax.plot(xs, m, style, marker="o", ms=3, color=colors[impl], label=lab)
             if key == "curve":
                 ax.fill_between(xs, m - sd, m + sd, color=colors[impl], alpha=0.15)
@@ -642,7 +659,7 @@ def main(argv=None) -> int:
             for s, r in results.items():
                 rows.append(dict(task=task, implementation=impl, seed=s, updates=a.updates, shapes=a.shapes,
                                  eval_episodes=a.eval_episodes, final_return=r["curve"][-1][1],
-                                 device=meta["device"], **r))
+                                 **{**r, "device": r.get("device") or meta["device"]}))
             save_rows(a.out, rows, meta)
             if a.time_limit_s and time.time() - T0 > a.time_limit_s:
                 log("time limit: stopping; rerun to resume")
