@@ -94,8 +94,9 @@ def add(buffer: ReplayBuffer, rows: Any, valid: jax.Array | None = None) -> Repl
 def sample(buffer: ReplayBuffer, key: jax.Array, batch_size: int, replace: bool = True) -> Any:
     """``batch_size`` rows drawn uniformly from the rows written so far.
 
-    ``replace`` False: without replacement (Gumbel top-k over the written rows); when fewer
-    than ``batch_size`` rows are written, the draws past them are unwritten rows, masked.
+    ``replace`` False: without replacement, at a cost that does not grow with the capacity
+    (:func:`_indices_without_replacement`); when fewer than ``batch_size`` rows are written,
+    the draws past them are unwritten rows, masked.
     The row's ``mask`` field (when it has one) is False everywhere for an empty buffer, so a
     loss that honours masks ignores the draw; rows of a non-empty buffer keep their masks.
     """
@@ -105,16 +106,57 @@ def sample(buffer: ReplayBuffer, key: jax.Array, batch_size: int, replace: bool 
     else:
         if batch_size > buffer.capacity:
             raise ValueError(f"cannot draw {batch_size} rows without replacement from a capacity of {buffer.capacity}")
-        rows_i = jnp.arange(buffer.capacity)
-        score = jax.random.gumbel(key, (buffer.capacity,)) + jnp.where(rows_i < buffer.count, 0.0, -1e9)
-        idx = jax.lax.top_k(score, batch_size)[1]
-        written = idx < buffer.count
+        idx, written = _indices_without_replacement(key, buffer.count, batch_size, buffer.capacity)
     rows = jax.tree.map(lambda d: d[idx], buffer.data)
     if hasattr(rows, "mask"):
         keep = buffer.count > 0 if written is None else written
         m = rows.mask
         rows = rows.replace(mask=jnp.logical_and(m, keep.reshape(keep.shape + (1,) * (m.ndim - keep.ndim))))
     return rows
+
+
+# Past WINDOW_FACTOR x batch_size written rows, draws without replacement come from iid draws.
+WINDOW_FACTOR = 8
+
+
+def first_distinct(draws: jax.Array, k: int) -> tuple[jax.Array, jax.Array]:
+    """The first ``k`` distinct values of ``draws`` (int[M]) in draw order, and how many
+    distinct values ``draws`` holds. Drawing iid and skipping repeats is drawing without
+    replacement, so for iid uniform draws the ``k`` values are a uniform k-subset in a
+    uniform order. Cost: two sorts of M, whatever the range of the values."""
+    M = draws.shape[0]
+    order = jnp.argsort(draws, stable=True)  # by value, then by draw position
+    sorted_d = draws[order]
+    first = jnp.concatenate([jnp.ones((1,), bool), sorted_d[1:] != sorted_d[:-1]])
+    positions = jnp.sort(jnp.where(first, order, M))[:k]  # draw positions of first occurrences
+    return draws[jnp.minimum(positions, M - 1)], jnp.sum(first)
+
+
+def _indices_without_replacement(key: jax.Array, count: jax.Array, k: int, capacity: int):
+    """``k`` distinct row indices, uniform among the ``count`` written rows, and whether each is
+    a written row (bool[k]); the authors' ``torch.randperm(size)[:batch]``.
+
+    While at most W = ``WINDOW_FACTOR`` x k rows are written they are rows 0..count-1 (a ring
+    does not wrap before it is full), so a Gumbel top-k over those W rows draws them exactly.
+    Past W rows, the first k distinct values of M = 2k + 64 iid draws do: with count > 8k
+    the M draws hold fewer than k distinct values with probability below 8^-64, so the k
+    indices are distinct. Either path costs O(k log k), where a Gumbel top-k over the whole
+    capacity costs O(capacity) per draw. (Under ``vmap`` over seeds the ``cond`` runs both.)
+    """
+    W = min(capacity, WINDOW_FACTOR * k)
+
+    def window(key):
+        score = jax.random.gumbel(key, (W,)) + jnp.where(jnp.arange(W) < count, 0.0, -1e9)
+        idx = jax.lax.top_k(score, k)[1]
+        return idx, idx < count
+
+    def iid(key):
+        idx, _ = first_distinct(jax.random.randint(key, (2 * k + 64,), 0, jnp.maximum(count, 1)), k)
+        return idx, jnp.ones((k,), bool)
+
+    if W == capacity:
+        return window(key)
+    return jax.lax.cond(count <= W, window, iid, key)
 
 
 def absorbing_transitions(rows: TransitionBatch, num_absorbing: int) -> tuple[TransitionBatch, jax.Array]:

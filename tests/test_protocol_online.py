@@ -106,6 +106,38 @@ def test_sample_without_replacement():
     assert sorted(np.asarray(got["x"])[np.asarray(got["mask"])].tolist()) == [0, 1, 2, 3]
 
 
+def test_first_distinct_is_sequential_draws_with_repeats_skipped():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        draws = rng.integers(0, rng.integers(3, 40), size=int(rng.integers(5, 60)))
+        brute = list(dict.fromkeys(draws.tolist()))  # first occurrences, in draw order
+        k = int(rng.integers(1, len(brute) + 1))
+        got, num = buffers.first_distinct(jnp.asarray(draws), k)
+        assert got.tolist() == brute[:k] and int(num) == len(brute)
+
+
+def test_sample_without_replacement_past_the_window_is_uniform_over_subsets():
+    """40 written rows of a 400-row buffer, 2 drawn (past the 16-row window: the iid path):
+    distinct written rows, every one of the 780 pairs about equally often."""
+    row = {"x": jnp.zeros((), jnp.int32), "mask": jnp.zeros((), bool)}
+    count, k, n = 40, 2, 40000
+    buf = buffers.add(buffers.init_buffer(row, 400), {"x": jnp.arange(count), "mask": jnp.ones((count,), bool)})
+    assert count > buffers.WINDOW_FACTOR * k
+    got = jax.vmap(lambda key: buffers.sample(buf, key, k, replace=False))(jax.random.split(jax.random.key(0), n))
+    x = np.asarray(got["x"])
+    assert got["mask"].all() and (x[:, 0] != x[:, 1]).all() and x.max() < count
+    pairs = np.bincount(np.sort(x, 1) @ np.array([count, 1]), minlength=count * count)
+    cells = pairs[np.triu_indices(count, 1)[0] * count + np.triu_indices(count, 1)[1]]
+    assert cells.sum() == n
+    expected = n / cells.size
+    chi2, df = float(((cells - expected) ** 2 / expected).sum()), cells.size - 1
+    assert abs(chi2 - df) < 5 * np.sqrt(2 * df), (chi2, df)
+    big = buffers.add(buffers.init_buffer(row, 20000), {"x": jnp.arange(5000), "mask": jnp.ones((5000,), bool)})
+    for i in range(3):
+        x = np.asarray(buffers.sample(big, jax.random.key(i), 500, replace=False)["x"])
+        assert len(set(x.tolist())) == 500 and x.max() < 5000
+
+
 def test_authors_continuous_loop_shapes():
     """Warm-up before update 0, G updates per K vectorised steps, absorbing rows at terminations."""
     env = Corridor(continuous=True, goal=1.05)
