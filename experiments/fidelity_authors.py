@@ -70,7 +70,9 @@ def trained_on(before: str | None) -> str:
     from mafis_jax.hardware import device_name
 
     now = device_name()
-    return now if before in (None, now) or before.endswith(f"then {now}") else f"{before}, then {now}"
+    if before in (None, now):
+        return now
+    return before if before.endswith(f"then {now}") else f"{before}, then {now}"
 
 
 def log(*a):
