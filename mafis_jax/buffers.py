@@ -32,6 +32,7 @@ __all__ = [
     "init_buffer",
     "add",
     "sample",
+    "first_distinct",
     "absorbing_transitions",
     "EpisodeStaging",
     "init_staging",
