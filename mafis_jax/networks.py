@@ -24,6 +24,7 @@ import jax.numpy as jnp
 
 from mafis_jax.config import NetworkConfig
 from mafis_jax.fused_langevin import MLPWeights
+from mafis_jax.initializers import orthogonal
 from mafis_jax.types import EnvSpec, MixWeights, NormStats
 
 __all__ = [
@@ -51,7 +52,7 @@ class DiscreteAgent(nn.Module):
 
     def setup(self):
         self.fc_in = nn.Dense(self.hidden, name="fc_in")
-        self.gru = nn.GRUCell(features=self.hidden, name="gru")
+        self.gru = nn.GRUCell(features=self.hidden, recurrent_kernel_init=orthogonal(), name="gru")
         self.fc_out = nn.Dense(self.num_actions, name="fc_out")
 
     def embed(self, x: jax.Array) -> jax.Array:

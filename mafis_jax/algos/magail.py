@@ -28,10 +28,8 @@ Optional behaviour-cloning warm start (``bc_steps`` > 0; off by default): before
 iteration the generator's actor takes ``bc_steps`` Adam steps on -mean log pi(a_i | o_i) over
 uniformly drawn demonstration transitions (its own optimizer: the PPO optimizer, the critic
 and the discriminator start as without it; :func:`make_warm_start`). It runs inside the
-compiled chunk at update 0 (a branch on the global update index), not in ``init``, where it
-would run beside the generator's orthogonal initializers (a batched LAPACK QR per layer when
-seeds are vmapped); that program deadlocks XLA:CPU (jaxlib 0.10.2) on a 2-thread pool, two QR
-kernels each waiting for threads the other holds. A resumed run never repeats it; a continuous
+compiled chunk at update 0 (a branch on the global update index), not in ``init``, so that
+``init`` stays the plain construction of the state. A resumed run never repeats it; a continuous
 actor's log std is fitted too (maximum likelihood narrows it).
 """
 
@@ -53,6 +51,7 @@ from mafis_jax import losses
 from mafis_jax.algos import Algo, common
 from mafis_jax.config import from_dict
 from mafis_jax.experts.core import EnvCarry, Learner, PolicyModel, PPOConfig, PPOState, make_ppo
+from mafis_jax.initializers import orthogonal
 from mafis_jax.types import EnvSpec, NormStats
 
 __all__ = [
@@ -164,8 +163,8 @@ def _gaussian_model(env, hidden: tuple[int, ...]) -> PolicyModel:
         @nn.compact
         def __call__(self, x):
             for h in hidden:
-                x = nn.tanh(nn.Dense(h, kernel_init=nn.initializers.orthogonal(jnp.sqrt(2.0)))(x))
-            mean = nn.Dense(d, kernel_init=nn.initializers.orthogonal(0.01))(x)
+                x = nn.tanh(nn.Dense(h, kernel_init=orthogonal(jnp.sqrt(2.0)))(x))
+            mean = nn.Dense(d, kernel_init=orthogonal(0.01))(x)
             return mean, self.param("log_std", nn.initializers.constant(-0.5), (d,))
 
     net = Actor()

@@ -35,6 +35,7 @@ import optax
 from flax import struct
 
 from envs.core import AutoReset, LogWrapper
+from mafis_jax.initializers import orthogonal
 
 __all__ = ["PPOConfig", "PolicyModel", "Learner", "EnvCarry", "PPOState", "PPO", "make_ppo", "RunningNorm", "gae",
            "kickstart_weight"]
@@ -165,8 +166,8 @@ def mlp(hidden: tuple[int, ...], out: int, activation=jnp.tanh, out_scale: float
         @nn.compact
         def __call__(self, x):
             for h in hidden:
-                x = activation(nn.Dense(h, kernel_init=nn.initializers.orthogonal(jnp.sqrt(2.0)))(x))
-            return nn.Dense(out, kernel_init=nn.initializers.orthogonal(out_scale))(x)
+                x = activation(nn.Dense(h, kernel_init=orthogonal(jnp.sqrt(2.0)))(x))
+            return nn.Dense(out, kernel_init=orthogonal(out_scale))(x)
 
     return MLP()
 

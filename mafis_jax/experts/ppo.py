@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from mafis_jax.experts.core import PolicyModel, PPOConfig, make_ppo
+from mafis_jax.initializers import orthogonal
 
 __all__ = ["make_gaussian_model", "make_continuous_ppo"]
 
@@ -23,8 +24,8 @@ class _Actor(nn.Module):
     @nn.compact
     def __call__(self, x):
         for h in self.hidden:
-            x = nn.tanh(nn.Dense(h, kernel_init=nn.initializers.orthogonal(jnp.sqrt(2.0)))(x))
-        mean = nn.Dense(self.out, kernel_init=nn.initializers.orthogonal(0.01))(x)
+            x = nn.tanh(nn.Dense(h, kernel_init=orthogonal(jnp.sqrt(2.0)))(x))
+        mean = nn.Dense(self.out, kernel_init=orthogonal(0.01))(x)
         log_std = self.param("log_std", nn.initializers.constant(-0.5), (self.out,))
         return mean, log_std
 
