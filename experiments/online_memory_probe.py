@@ -13,8 +13,6 @@ of state.
 from __future__ import annotations
 
 import dataclasses
-import datetime
-import json
 import os
 import subprocess
 import sys
@@ -28,8 +26,8 @@ import tyro
 import envs
 from mafis_jax.algos.mafis import make_explore_step, make_mafis
 from mafis_jax.data import load_demonstrations
-from mafis_jax.hardware import device_name
 from mafis_jax.presets import DATA_DIR, discrete_preset, task_name
+from mafis_jax.results import write_results
 from mafis_jax.train import online_program
 from mafis_jax.train.loop import check_memory
 from mafis_jax.types import EnvSpec
@@ -47,19 +45,23 @@ class Config:
     out: Path = REPO / "experiments" / "results" / "online_memory_probe_cpu.json"
 
 
-def state_bytes(task: str, capacity: int, seeds: int) -> int:
-    """Bytes of the stacked online state of ``seeds`` seeds (abstract: nothing allocated)."""
+def make_state_bytes(task: str, seeds: int):
+    """``capacity -> bytes`` of the stacked online state of ``seeds`` seeds (abstract: nothing
+    allocated); the env, networks and demonstrations are built once."""
     env = envs.make(task)
     spec = EnvSpec.from_env(env)
     preset = discrete_preset(task)
     cfg = preset.quick_algo or preset.algo
-    online = dataclasses.replace(preset.online, buffer_capacity=capacity)
     algo = make_mafis(cfg, spec)
+    explore = make_explore_step(cfg, spec)
     demos = load_demonstrations(DATA_DIR / f"{task_name(task)}.h5")
-    program = online_program(algo, make_explore_step(cfg, spec), env, online)
     keys = jax.random.split(jax.random.key(0), seeds)
-    shape = jax.eval_shape(jax.vmap(program.init, in_axes=(0, None)), keys, demos)
-    return check_memory(shape, seeds, None)
+
+    def state_bytes(capacity: int) -> int:
+        program = online_program(algo, explore, env, dataclasses.replace(preset.online, buffer_capacity=capacity))
+        return check_memory(jax.eval_shape(jax.vmap(program.init, in_axes=(0, None)), keys, demos), seeds, None)
+
+    return state_bytes
 
 
 def peak_rss_bytes(argv: list[str]) -> int:
@@ -73,13 +75,14 @@ def peak_rss_bytes(argv: list[str]) -> int:
 
 def main(argv=None) -> dict:
     cfg = tyro.cli(Config, args=argv)
+    state_bytes = make_state_bytes(cfg.task, cfg.seeds)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for cap in cfg.capacities:
             cmd = [sys.executable, "-m", "mafis_jax.cli", "train", "--mode", "online", "--task", cfg.task,
                    "--seeds", str(cfg.seeds), "--updates", str(cfg.updates), "--online.buffer-capacity",
                    str(cap), "--out", f"{tmp}/run_{cap}", "--quiet"]
-            rows.append({"capacity": cap, "state_bytes": state_bytes(cfg.task, cap, cfg.seeds),
+            rows.append({"capacity": cap, "state_bytes": state_bytes(cap),
                          "peak_rss_bytes": peak_rss_bytes(cmd)})
             print(f"capacity {cap}: state {rows[-1]['state_bytes'] / 1e9:.2f} GB, "
                   f"peak RSS {rows[-1]['peak_rss_bytes'] / 1e9:.2f} GB", flush=True)
@@ -89,14 +92,10 @@ def main(argv=None) -> dict:
             (r["peak_rss_bytes"] - base["peak_rss_bytes"]) / (r["state_bytes"] - base["state_bytes"]), 2)
     out = {
         "what": "peak RSS of short online runs by replay capacity, beside their training state's bytes",
-        "device": device_name(),
-        "jax": jax.__version__,
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "config": {k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(cfg).items()},
+        "config": {"task": cfg.task, "capacities": list(cfg.capacities), "seeds": cfg.seeds, "updates": cfg.updates},
         "rows": rows,
     }
-    cfg.out.parent.mkdir(parents=True, exist_ok=True)
-    cfg.out.write_text(json.dumps(out, indent=2) + "\n")
+    write_results(cfg.out, out)
     return out
 
 

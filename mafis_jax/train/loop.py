@@ -47,8 +47,8 @@ PEAK_STATE_FACTOR = 3.0
 their replay in the state, and XLA's working copies and the checkpoint's host copy come on
 top. Measured on 2 CPU cores: SMACv2 terran_10_vs_11 online with 5 seeds and 1000-episode
 replays (a 7.7 GB state) was killed by the kernel at 24 GB resident, over 3x its state;
-terran_5_vs_5 with 2 seeds peaked 1.05 GB above the same run with a 10-episode replay at 1000
-episodes (0.80 GB of state) and 2.63 GB above it at 2000 (1.61 GB): 1.3x and 1.6x the state's
+terran_5_vs_5 with 2 seeds peaked 0.96 GB above the same run with a 10-episode replay at 1000
+episodes (0.80 GB of state) and 2.55 GB above it at 2000 (1.61 GB): 1.2x and 1.6x the state's
 growth (``python -m experiments.online_memory_probe``,
 ``experiments/results/online_memory_probe_cpu.json``)."""
 
