@@ -179,6 +179,8 @@ def main(argv=None) -> int:
                     str(args.repeats),
                 ]
                 env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+                # this process already holds most of a GPU's memory: the child allocates on demand
+                env["XLA_PYTHON_CLIENT_PREALLOCATE"] = "false"
                 subprocess.run(cmd, check=True, env=env, cwd=Path(__file__).resolve().parents[1])
                 smax = json.loads(raw.read_text())
             report["smax_versions"] = {

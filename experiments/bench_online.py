@@ -428,21 +428,27 @@ def main(argv: list[str] | None = None) -> int:
         "B replay transitions, SGLD, the gradient step",
     }
     result["online_over_update_only"] = round(ms / (1000 * off_s / n), 2)
-    result["speedup_vs_authors_update_only"] = round(AUTHORS_CRITIC_UPDATE_MS / ms, 2)
-    result["target_speedup"] = 25.0
-    result["target_met"] = bool(AUTHORS_CRITIC_UPDATE_MS / ms >= 25.0)
-    result["note"] = (
-        "speedup = the authors' critic update time (105.7 ms, no env steps) over our whole online update "
-        "(5 steps of every env, buffer writes, expert+replay batch, SGLD, the gradient step): a lower bound on "
-        "the speedup over their loop, which also steps Python envs between updates")
     result["protocol"] = args.protocol
     if args.authors is not None and not spec.is_discrete:
         result["status"] = "timing the authors' loop"
         _write(out, result)
         result["authors_loop"] = _authors_loop(args, env, dict(preset.env_options), spec, cfg, online)
         ours_step = result["online_loop"]["ms_per_vectorised_env_step"]
-        result["authors_loop"]["ours_over_theirs_per_vectorised_step"] = round(
-            ours_step / result["authors_loop"]["ms_per_vectorised_env_step"], 4)
+        theirs_step = result["authors_loop"]["ms_per_vectorised_env_step"]
+        result["authors_loop"]["ours_over_theirs_per_vectorised_step"] = round(ours_step / theirs_step, 4)
+        result["speedup_vs_authors_loop"] = round(theirs_step / ours_step, 2)
+        result["target_speedup"] = 10.0
+        result["target_met"] = bool(theirs_step / ours_step >= 10.0)
+        result["note"] = (
+            "speedup = the authors' loop per vectorised env step (their updates at the same ratio, their "
+            "behaviour sampler for every env, MuJoCo C env steps), timed in this command, over ours")
+    else:
+        result["speedup_vs_authors_update_only"] = round(AUTHORS_CRITIC_UPDATE_MS / ms, 2)
+        result["note"] = (
+            f"speedup = a recorded time of the authors' critic update ({AUTHORS_CRITIC_UPDATE_MS} ms on an H100, "
+            "no env steps) over our whole online update (env steps, buffer writes, expert+replay batch, SGLD, the "
+            "gradient step): a lower bound on the speedup over their loop, which also steps Python envs between "
+            "updates; pass --authors to time their loop in the same command")
     result["status"] = "done"
     _write(out, result)
     print(json.dumps(result, indent=1))

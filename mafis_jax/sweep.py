@@ -24,7 +24,8 @@ Layout of ``out``::
                                     (the point's values), checkpoint, metrics, eval.json;
                                     ``mafis eval`` and ``load_policy`` open it
     results.json, results.png       final return per grid point (mean, std over seeds) and
-                                    the learning curves
+                                    the learning curves; rewritten after each program, with
+                                    ``status`` "partial" until every grid point is finished
 
 A rerun resumes the program that was interrupted and skips the grid points whose run
 directories are finished at the requested budget.
@@ -422,6 +423,30 @@ def run_sweep(
     done = sum(finished(p) for p in points.values())
     say(f"sweep {task.env_id} {method}: {total} grid point(s) x {seeds} seed(s), "
         f"{len(statics)} program(s) of {len(rows_v) * seeds} vmapped row(s); {done}/{total} done")
+
+    def summarize() -> tuple[list[PointResult], Path, Path]:
+        """results.json and the PNG over the grid points finished so far (``status`` partial
+        until every point is), so that a sweep stopped between programs still shows its points."""
+        ready = [p for p in points.values() if finished(p)]
+        results = [_collect(p, [seed_dir(p, s) for s in range(seeds)]) for p in ready]
+        payload = {
+            "task": task.env_id, "method": method, "profile": task.profile, "grid": grid.to_dict(),
+            "vmapped_fields": list(grid.vmapped), "static_fields": list(grid.static),
+            "status": "complete" if len(ready) == total else "partial",
+            "points_done": len(ready), "points_total": total,
+            "budget": {"num_updates": run_cfg.num_updates, "num_seeds": seeds,
+                       "final_eval_episodes": run_cfg.final_eval_episodes,
+                       "eval_every": run_cfg.eval_every, "eval_episodes": run_cfg.eval_episodes},
+            "note": note, "data": task.source, "expert_return": task.expert.mean,
+            "points": [r.to_dict() for r in results],
+        }
+        shown = note if len(ready) == total else f"PARTIAL: {len(ready)} of {total} grid points" + (
+            f"; {note}" if note else "")
+        results_path = write_results(out / RESULTS_FILE, payload)
+        plot_path = plot_sweep(results, grid, out / PLOT_FILE, title=title or f"{task.env_id} {method}",
+                               budget=run_cfg, note=shown, expert=task.expert.mean)
+        return results, results_path, plot_path
+
     trained: list[str] = []
     t0 = time.time()
     for i, st in enumerate(statics):
@@ -469,20 +494,10 @@ def run_sweep(
         trained.append(point_name(st))
         done = sum(finished(p) for p in points.values())
         say(f"[{done}/{total} grid points done] {time.time() - t0:.0f} s")
+        if done < total:
+            summarize()
 
-    results = [_collect(p, [seed_dir(p, s) for s in range(seeds)]) for p in points.values()]
-    payload = {
-        "task": task.env_id, "method": method, "profile": task.profile, "grid": grid.to_dict(),
-        "vmapped_fields": list(grid.vmapped), "static_fields": list(grid.static),
-        "budget": {"num_updates": run_cfg.num_updates, "num_seeds": seeds,
-                   "final_eval_episodes": run_cfg.final_eval_episodes,
-                   "eval_every": run_cfg.eval_every, "eval_episodes": run_cfg.eval_episodes},
-        "note": note, "data": task.source, "expert_return": task.expert.mean,
-        "points": [r.to_dict() for r in results],
-    }
-    results_path = write_results(out / RESULTS_FILE, payload)
-    plot_path = plot_sweep(results, grid, out / PLOT_FILE, title=title or f"{task.env_id} {method}",
-                           budget=run_cfg, note=note, expert=task.expert.mean)
+    results, results_path, plot_path = summarize()
     return SweepResult(out=out, grid=grid, points=results, trained=trained,
                        seconds=time.time() - t0, results_path=results_path, plot_path=plot_path)
 

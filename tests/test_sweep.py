@@ -65,8 +65,16 @@ def test_a_vmapped_grid_point_equals_it_trained_alone(task, tmp_path):
 def test_vmapped_points_equal_runs_alone_and_resume(task, tmp_path):
     grid = parse_grid(["alpha=0.1,0.7", "gru_hidden=8,4"], SMALL)
     out = tmp_path / "sweep"
-    res = run_sweep(task, "mafis", grid, out=out, run_cfg=RUN, algo_cfg=SMALL, quiet=True,
-                    say=lambda s: None)
+    between: list[dict] = []  # results.json as the second program starts
+
+    def say(line):
+        if line.startswith("program network.gru_hidden=4"):
+            between.append(json.loads((out / "results.json").read_text()))
+
+    res = run_sweep(task, "mafis", grid, out=out, run_cfg=RUN, algo_cfg=SMALL, quiet=True, say=say)
+    # after the first program, results.json shows its two points as a partial sweep
+    assert [(b["status"], b["points_done"], len(b["points"])) for b in between] == [("partial", 2, 2)]
+    assert json.loads(res.results_path.read_text())["status"] == "complete"
     # static x vmapped product: 2 programs of 2 alphas x 2 seeds, 4 points x 2 seed directories
     assert sorted(p.name for p in (out / "programs").iterdir()) == [
         "network.gru_hidden=4", "network.gru_hidden=8"]
