@@ -4,6 +4,7 @@ run directories per (grid point, seed), resume. MPE simple_spread at reduced sha
 import dataclasses
 import json
 import os
+import shutil
 
 import jax
 import jax.numpy as jnp
@@ -108,6 +109,14 @@ def test_vmapped_points_equal_runs_alone_and_resume(task, tmp_path):
     again = run_sweep(task, "mafis", grid, out=out, run_cfg=RUN, algo_cfg=SMALL, quiet=True,
                       say=lambda s: None)
     assert again.trained == [] and os.path.getmtime(point / "config.json") == stamp
+    # finished points need only their eval.json and metrics: a copy without checkpoints and
+    # programs/ (what moves between machines) still counts them and gives the same results
+    shutil.rmtree(out / "programs")
+    for d in (out / "runs").glob("*/seed_*/checkpoints"):
+        shutil.rmtree(d)
+    slim = run_sweep(task, "mafis", grid, out=out, run_cfg=RUN, algo_cfg=SMALL, quiet=True,
+                     say=lambda s: None)
+    assert slim.trained == [] and json.loads(slim.results_path.read_text())["points"] == results["points"]
     with pytest.raises(ValueError, match="different grid"):
         run_sweep(task, "mafis", parse_grid(["alpha=0.1"], SMALL), out=out, run_cfg=RUN,
                   algo_cfg=SMALL, quiet=True, say=lambda s: None)
