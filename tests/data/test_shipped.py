@@ -152,11 +152,7 @@ def test_goldminer_expert_meets_paper(task):
 # return), 5_vs_5 and 10_vs_11 (a won battle scores about 20).
 SMACV2_TARGET = {"5_vs_5": (0.8, 17.0), "10_vs_11": (0.6, 15.0)}
 SHIPPED_SMACV2 = [t for t in SHIPPED if t.startswith("smacv2_")]
-BELOW_TARGET_SMACV2: dict[str, str] = {  # task -> reason, for a shipped expert below its target (strict xfail)
-    "smacv2_protoss_10_vs_11": "820 updates (13.4M env steps, 70 min on 2 CPU cores): return 15.55 "
-    "(the paper's expert 16.1) but win rate 0.12 of the 0.6 target; battles last 90 steps and the "
-    "policy's entropy had fallen to 0.21",
-}
+BELOW_TARGET_SMACV2: dict[str, str] = {}  # task -> reason, for a shipped expert below its target (strict xfail)
 
 
 @pytest.mark.parametrize("task", _params(SHIPPED_SMACV2, BELOW_TARGET_SMACV2))
