@@ -58,13 +58,21 @@ VARIANTS = {  # name -> SGLDConfig overrides (continuous)
     "pallas_bf16_b64_w8": dict(implementation="pallas", precision="bfloat16", pallas_block_rows=64, pallas_num_warps=8),
     "pallas_tf32_b128_w8": dict(implementation="pallas", precision="tf32", pallas_block_rows=128, pallas_num_warps=8),
     "pallas_fp32": dict(implementation="pallas", precision="float32", pallas_num_warps=4),
-    # the top layer fused by column blocks (fewer live tiles; not yet measured on a GPU)
+    # the top layer fused by column blocks, W held in shared memory (fails to compile on an H100: 256 KB)
     "pallas_bf16_c64_b64_w8": dict(implementation="pallas", precision="bfloat16", pallas_chunk=64, pallas_num_warps=8),
     "pallas_bf16_c64_b64_w4": dict(implementation="pallas", precision="bfloat16", pallas_chunk=64, pallas_num_warps=4),
     "pallas_bf16_c32_b64_w4": dict(implementation="pallas", precision="bfloat16", pallas_chunk=32, pallas_num_warps=4),
     "pallas_bf16_c64_b128_w8": dict(implementation="pallas", precision="bfloat16", pallas_chunk=64,
                                     pallas_block_rows=128, pallas_num_warps=8),
     "pallas_tf32_c32_b64_w8": dict(implementation="pallas", precision="tf32", pallas_chunk=32, pallas_num_warps=8),
+    # bf16 products as well as operands: half the bytes each lax.scan step writes and reads back
+    "xla_bf16out": dict(implementation="xla", precision="bfloat16_out"),
+    # the top layer's column blocks re-read from L2 at every step ("s"), so that Triton does not
+    # hoist all of W (and its transposed layout) into shared memory
+    **{f"pallas_bf16_s{c}_b{b}_w{w}": dict(implementation="pallas", precision="bfloat16", pallas_chunk=c,
+                                            pallas_stream=True, pallas_block_rows=b, pallas_num_warps=w)
+       for c, b, w in ((32, 64, 4), (64, 64, 4), (64, 64, 8), (32, 128, 8), (64, 128, 8), (128, 64, 4),
+                       (16, 64, 4), (32, 32, 4))},
 }
 DISC_VARIANTS = {"unroll_1": 1, "unroll_full": 0}
 
@@ -215,6 +223,9 @@ class Ours:
             with jax.profiler.trace(str(profile_dir), create_perfetto_trace=True):
                 for _ in range(3):
                     call()
+            traces = sorted(profile_dir.rglob("*.json.gz"))
+            if traces:  # per-kernel device time of the 3 updates, kept in the JSON
+                out["profile_3_updates"] = summarize_trace(str(traces[-1]), top=20)
         out.update({"ms": ms, "all_ms": all_ms, "compile_s": round(compile_s, 2), "xla_cost_analysis": xla_cost})
         return out
 

@@ -197,9 +197,10 @@ class SGLDConfig:
     """Exponential schedule: eta_k = init * decay^k."""
     init: Literal["uniform", "normal"] = "uniform"
     """Initial samples: U[-1, 1] (the authors' code) or N(0, 1) clipped (the paper)."""
-    precision: Literal["auto", "float32", "tf32", "bfloat16"] = "auto"
+    precision: Literal["auto", "float32", "tf32", "bfloat16", "bfloat16_out"] = "auto"
     """Matmul precision of the K steps' critic gradients (the loss keeps the default): float32,
-    tf32 (TensorFloat-32 on GPU, float32 elsewhere) or bfloat16 operands with fp32 accumulation;
+    tf32 (TensorFloat-32 on GPU, float32 elsewhere), bfloat16 operands with fp32 accumulation,
+    or bfloat16_out (bf16 operands and bf16 products, fp32 accumulation inside each product);
     "auto": bfloat16 on GPU (its loss and gradient stay close to fp32's), float32 elsewhere."""
     implementation: Literal["auto", "xla", "pallas"] = "auto"
     """The K steps as a lax.scan ("xla") or one fused Pallas/Triton kernel ("pallas", GPU; keeps
@@ -212,6 +213,9 @@ class SGLDConfig:
     pallas_chunk: int = 0
     """Pallas kernel, 2-layer critic: run the top layer's forward and backward fused in blocks
     of this many columns (a power of two; 0: whole-layer matmuls)."""
+    pallas_stream: bool = False
+    """Pallas kernel, with ``pallas_chunk``: re-read each column block of the top layer's weights
+    from global memory at every step instead of holding all of them in shared memory."""
 
     def __post_init__(self):
         if self.num_steps < 1 or self.num_samples < 1:
@@ -222,8 +226,10 @@ class SGLDConfig:
             raise ValueError(f"SGLDConfig.schedule must be polynomial|exponential|constant, got {self.schedule!r}")
         if self.init not in ("uniform", "normal"):
             raise ValueError(f"SGLDConfig.init must be uniform|normal, got {self.init!r}")
-        if self.precision not in ("auto", "float32", "tf32", "bfloat16"):
-            raise ValueError(f"SGLDConfig.precision must be auto|float32|tf32|bfloat16, got {self.precision!r}")
+        if self.precision not in ("auto", "float32", "tf32", "bfloat16", "bfloat16_out"):
+            raise ValueError(
+                f"SGLDConfig.precision must be auto|float32|tf32|bfloat16|bfloat16_out, got {self.precision!r}"
+            )
         if self.implementation not in ("auto", "xla", "pallas"):
             raise ValueError(f"SGLDConfig.implementation must be auto|xla|pallas, got {self.implementation!r}")
         if self.pallas_chunk and (self.pallas_chunk < 16 or self.pallas_chunk & (self.pallas_chunk - 1)):

@@ -27,8 +27,11 @@ and the energy c * Q (c = k_i(s) / alpha per row). Its action gradient is
     dz_L = 1[z_L > 0] * (c w_out),   dz_l = 1[z_l > 0] * (dz_{l+1} W_l^T),   g = dz_1 W_a^T.
 
 Matmul precision (``precision``): "float32" (exact fp32 products), "tf32" (TensorFloat-32
-tensor cores on GPU; fp32 elsewhere) or "bfloat16" (operands rounded to bf16, fp32
-accumulation) — for the sampler's matmuls only; tests/test_precision.py bounds its effect.
+tensor cores on GPU; fp32 elsewhere), "bfloat16" (operands rounded to bf16, fp32
+accumulation and fp32 results) or "bfloat16_out" (as "bfloat16", with each product's result
+rounded to bf16 as well: under XLA every step writes its (rows, H) products to memory and reads
+them back, and bf16 halves that traffic; the Pallas kernel keeps them on chip and runs
+"bfloat16") — for the sampler's matmuls only; tests/test_precision.py bounds their effect.
 """
 
 from __future__ import annotations
@@ -47,7 +50,7 @@ __all__ = [
     "MLPWeights", "energy_grad", "langevin_mlp", "pallas_supported", "resolve_implementation", "resolve_precision",
 ]
 
-Precision = Literal["float32", "tf32", "bfloat16"]
+Precision = Literal["float32", "tf32", "bfloat16", "bfloat16_out"]
 
 
 @struct.dataclass
@@ -69,7 +72,11 @@ class MLPWeights:
 
 
 def _matmul_dtype(precision: Precision):
-    return jnp.bfloat16 if precision == "bfloat16" else jnp.float32
+    return jnp.bfloat16 if precision in ("bfloat16", "bfloat16_out") else jnp.float32
+
+
+def _result_dtype(precision: Precision):
+    return jnp.bfloat16 if precision == "bfloat16_out" else jnp.float32
 
 
 def _lax_precision(precision: Precision):
@@ -77,6 +84,7 @@ def _lax_precision(precision: Precision):
         "float32": jax.lax.Precision.HIGHEST,
         "tf32": jax.lax.Precision.HIGH,
         "bfloat16": jax.lax.Precision.DEFAULT,
+        "bfloat16_out": jax.lax.Precision.DEFAULT,
     }[precision]
 
 
@@ -88,6 +96,7 @@ def _grad_columns(cols, e, c, act_in_rows, hidden_w, hidden_b, out, precision: P
     list of W_a's d rows (f32[H0] each).
     """
     dt = _matmul_dtype(precision)
+    rt = _result_dtype(precision)
     prec = _lax_precision(precision)
 
     def first_layer():  # z_1 = e + a W_a (d = action dim, small: d FMAs per entry)
@@ -100,14 +109,14 @@ def _grad_columns(cols, e, c, act_in_rows, hidden_w, hidden_b, out, precision: P
     masks = []  # 1[z_l > 0] for l = 2 .. L; z_1's is recomputed below (fewer live tiles on chip)
     for w, b in zip(hidden_w, hidden_b, strict=True):
         h = jnp.maximum(z, 0.0).astype(dt)
-        z = jnp.dot(h, w, precision=prec, preferred_element_type=jnp.float32) + b
+        z = jnp.dot(h, w, precision=prec, preferred_element_type=rt) + b
         masks.append(z > 0)
     if not hidden_w:
         return [jnp.sum(jnp.where(z > 0, c[..., None] * out * w_j, 0.0), axis=-1) for w_j in act_in_rows]
     dz = jnp.where(masks[-1], c[..., None] * out, 0.0)
     for i in range(len(hidden_w) - 1, -1, -1):
-        dh = jnp.dot(dz.astype(dt), hidden_w[i].T, precision=prec, preferred_element_type=jnp.float32)
-        dz = jnp.where(first_layer() > 0 if i == 0 else masks[i - 1], dh, 0.0)
+        dh = jnp.dot(dz.astype(dt), hidden_w[i].T, precision=prec, preferred_element_type=rt)
+        dz = jnp.where(first_layer() > 0 if i == 0 else masks[i - 1], dh.astype(jnp.float32), 0.0)
     return [jnp.sum(dz * w_j, axis=-1) for w_j in act_in_rows]
 
 
@@ -140,7 +149,7 @@ def _grad_columns_fused_top(cols, e, c, act_in_rows, w_chunk, b_chunk, out_chunk
         part = jax.lax.dot_general(dz, w_chunk(i), (((dz.ndim - 1,), (1,)), ((), ())), precision=prec,
                                    preferred_element_type=jnp.float32)
         dh = part if dh is None else dh + part
-    dz = jnp.where(first_layer() > 0, dh, 0.0)
+    dz = jnp.where(h > 0, dh, 0.0)  # h = relu(z_1) rounded: positive exactly where z_1 is
     return [jnp.sum(dz * w_j, axis=-1) for w_j in act_in_rows]
 
 
@@ -175,8 +184,8 @@ def pallas_supported(w: MLPWeights | tuple[int, ...]) -> bool:
 
 def resolve_precision(precision: str) -> Precision:
     """"auto" -> "bfloat16" on a GPU backend, else "float32"."""
-    if precision not in ("auto", "float32", "tf32", "bfloat16"):
-        raise ValueError(f"SGLD precision must be auto|float32|tf32|bfloat16, got {precision!r}")
+    if precision not in ("auto", "float32", "tf32", "bfloat16", "bfloat16_out"):
+        raise ValueError(f"SGLD precision must be auto|float32|tf32|bfloat16|bfloat16_out, got {precision!r}")
     if precision == "auto":
         return "bfloat16" if jax.default_backend() == "gpu" else "float32"
     return precision
@@ -197,10 +206,15 @@ def resolve_implementation(implementation: str) -> str:
 
 
 def _kernel(hp_ref, e_ref, c_ref, a_ref, noise_ref, eta_ref, wa_ref, *refs, cfg: SGLDConfig, d: int,
-            num_hidden: int, precision: Precision, chunk: int):
+            num_hidden: int, precision: Precision, chunk: int, stream: bool):
+    from jax.experimental import pallas as pl
+
     w_refs, b_refs = refs[:num_hidden], refs[num_hidden:2 * num_hidden]
     wo_ref, out_ref = refs[2 * num_hidden], refs[2 * num_hidden + 1]
     eps, sigma, delta = hp_ref[0], hp_ref[1], hp_ref[2]
+    # hp[3] holds 0. As an integer read from memory it is a zero the compiler cannot fold:
+    # ``zero * k`` makes a load's address depend on the step k, so the load stays in the loop.
+    zero = hp_ref[3].astype(jnp.int32)
     e = e_ref[...]
     c = c_ref[...]
 
@@ -209,9 +223,13 @@ def _kernel(hp_ref, e_ref, c_ref, a_ref, noise_ref, eta_ref, wa_ref, *refs, cfg:
         if chunk:  # one hidden matrix, fused forward/backward by column blocks
             H1 = w_refs[0].shape[1]
             blk = lambda i: slice(i * chunk, (i + 1) * chunk)
+            if stream:  # re-read W's block at every step (from L2) rather than hold all of W on chip
+                w_blk = lambda i: w_refs[0][:, pl.ds(i * chunk + zero * k, chunk)]
+            else:
+                w_blk = lambda i: w_refs[0][:, blk(i)]
             g = _grad_columns_fused_top(
                 list(cols), e, c, rows,
-                lambda i: w_refs[0][:, blk(i)], lambda i: b_refs[0][blk(i)], lambda i: wo_ref[blk(i)], H1 // chunk, precision,
+                w_blk, lambda i: b_refs[0][blk(i)], lambda i: wo_ref[blk(i)], H1 // chunk, precision,
             )
         else:
             ws = [r[...] for r in w_refs]
@@ -235,10 +253,12 @@ def _next_pow2(x: int) -> int:
 
 
 @functools.partial(
-    jax.jit, static_argnames=("cfg", "precision", "block_rows", "num_warps", "num_stages", "interpret", "chunk")
+    jax.jit,
+    static_argnames=("cfg", "precision", "block_rows", "num_warps", "num_stages", "interpret", "chunk", "stream"),
 )
 def _pallas_langevin(hp, e_rows, c_rows, a_rows, noise, w: MLPWeights, *, cfg: SGLDConfig, precision: Precision,
-                     block_rows: int, num_warps: int, num_stages: int, interpret: bool, chunk: int = 0):
+                     block_rows: int, num_warps: int, num_stages: int, interpret: bool, chunk: int = 0,
+                     stream: bool = False):
     """Rows layout: e_rows f32[R, H0], c_rows f32[R], a_rows f32[R, d], noise f32[K, R, d] -> f32[R, d]."""
     from jax.experimental import pallas as pl
 
@@ -277,7 +297,8 @@ def _pallas_langevin(hp, e_rows, c_rows, a_rows, noise, w: MLPWeights, *, cfg: S
 
         kwargs["compiler_params"] = plgpu.CompilerParams(num_warps=num_warps, num_stages=num_stages)
     out = pl.pallas_call(
-        functools.partial(_kernel, cfg=cfg, d=d, num_hidden=num_hidden, precision=precision, chunk=chunk),
+        functools.partial(_kernel, cfg=cfg, d=d, num_hidden=num_hidden, precision=precision, chunk=chunk,
+                          stream=stream),
         out_shape=jax.ShapeDtypeStruct((d, R_pad), jnp.float32),
         grid=(R_pad // block_rows,),
         in_specs=in_specs,
@@ -306,6 +327,7 @@ def langevin_mlp(
     num_warps: int = 8,
     num_stages: int = 1,
     chunk: int = 0,
+    stream: bool = False,
     interpret: bool = False,
 ) -> jax.Array:
     """K Langevin steps on the energy c * Q(e, a) of the ReLU-MLP critic.
@@ -319,10 +341,14 @@ def langevin_mlp(
         cfg: the sampler's configuration (K, schedule, clips).
         eps, sigma, delta: override ``cfg``'s values (traced f32[] leaves for sweeps).
         implementation: "xla" (lax.scan) or "pallas" (one fused kernel; "auto" picks).
-        precision: matmul precision of the gradient ("float32", "tf32", "bfloat16").
+        precision: matmul precision of the gradient ("float32", "tf32", "bfloat16", "bfloat16_out").
         block_rows, num_warps, num_stages: Pallas tiling (rows per program) and Triton options.
         chunk: Pallas, 2-layer critic: fuse the top layer's forward and backward by blocks of
             this many columns (0: whole-layer matmuls).
+        stream: Pallas, with ``chunk``: read each column block of the top layer's W from global
+            memory (L2) at every step. Otherwise Triton hoists every block out of the K loop
+            into shared memory, and with the layouts of both products that asks for more than
+            an H100 block's 227 KB at 256 columns.
         interpret: run the Pallas kernel in interpreter mode (CPU tests).
     Returns:
         f32[B, N, n, d] samples; no gradient flows through them.
@@ -359,6 +385,8 @@ def langevin_mlp(
         return sgld.langevin(key, None, actions, cfg, eps=eps, sigma=sigma, delta=delta, grad_fn=grad_fn)
     if not pallas_supported(widths):
         raise ValueError(f"langevin_mlp: the Pallas kernel needs power-of-two widths >= 16, got {widths}")
+    if precision == "bfloat16_out":  # the kernel's products never leave the chip
+        precision = "bfloat16"
     keys = jax.random.split(key, cfg.num_steps)
     noise = jax.vmap(lambda k: jax.random.normal(k, actions.shape, jnp.float32))(keys)  # [K, B, N, n, d]
     R = B * N * n
@@ -368,6 +396,6 @@ def langevin_mlp(
     out = _pallas_langevin(
         hp, e_rows, c_rows, jax.lax.stop_gradient(actions).reshape(R, d), noise.reshape(cfg.num_steps, R, d), w,
         cfg=cfg, precision=precision, block_rows=block_rows, num_warps=num_warps, num_stages=num_stages,
-        interpret=interpret, chunk=chunk,
+        interpret=interpret, chunk=chunk, stream=stream,
     )
     return jax.lax.stop_gradient(out.reshape(B, N, n, d))

@@ -3,7 +3,7 @@
 * The hand-written critic action gradient equals autodiff; the fused K steps (``lax.scan``
   and the Pallas kernel, run by its interpreter on CPU) equal :func:`mafis_jax.sgld.langevin`
   with autodiff of the same energy, for one key.
-* bfloat16 matmuls in the sampler keep one continuous update's loss and gradient within
+* bfloat16 matmuls in the sampler (bf16 operands; also with bf16 products) keep one continuous update's loss and gradient within
   1e-2 relative of fp32 on the same batch and key (and well inside the Monte-Carlo spread
   of a fresh key), and a short training run on the continuous bandit probe still recovers
   the expert. ("tf32" equals fp32 on CPU; the GPU benchmark measures it.)
@@ -70,9 +70,10 @@ def test_fused_langevin_matches_generic_sampler(hidden, block_rows):
     np.testing.assert_allclose(xla, want, atol=2e-6)
     np.testing.assert_allclose(pal, want, atol=2e-6)
     if len(hidden) == 2:  # the fused-top-layer kernel (column blocks of 16)
-        fused = fl.langevin_mlp(key, w, e, c, a0, cfg, implementation="pallas", interpret=True,
-                                block_rows=block_rows, chunk=16, **kw)
-        np.testing.assert_allclose(fused, want, atol=2e-6)
+        for stream in (False, True):  # W's blocks held on chip, or re-read at every step
+            fused = fl.langevin_mlp(key, w, e, c, a0, cfg, implementation="pallas", interpret=True,
+                                    block_rows=block_rows, chunk=16, stream=stream, **kw)
+            np.testing.assert_allclose(fused, want, atol=2e-6)
     bf = fl.langevin_mlp(key, w, e, c, a0, cfg, implementation="pallas", interpret=True, block_rows=block_rows,
                          precision="bfloat16", **kw)
     np.testing.assert_allclose(bf, fl.langevin_mlp(key, w, e, c, a0, cfg, precision="bfloat16", **kw), atol=2e-6)
@@ -143,7 +144,8 @@ def _rel(a, b):
     return (num / den) ** 0.5
 
 
-def test_bf16_sampler_keeps_loss_and_gradient_within_1e2():
+@pytest.mark.parametrize("precision", ["bfloat16", "bfloat16_out"])
+def test_bf16_sampler_keeps_loss_and_gradient_within_1e2(precision):
     spec = EnvSpec(env_id="test/ant_like", num_agents=2, obs_size=29, state_size=27, episode_length=50, act_dim=4)
     demos = _random_demos(spec, 4, 50, jax.random.key(0))
     base = MafisConfig.paper_defaults(
@@ -152,7 +154,7 @@ def test_bf16_sampler_keeps_loss_and_gradient_within_1e2():
     )
     key = jax.random.key(3)
     (loss32, g32), (_, g_other) = _first_update(base, spec, demos, [key, jax.random.key(4)])  # + MC spread
-    bf = dataclasses.replace(base, sgld=dataclasses.replace(base.sgld, precision="bfloat16"))
+    bf = dataclasses.replace(base, sgld=dataclasses.replace(base.sgld, precision=precision))
     [(loss16, g16)] = _first_update(bf, spec, demos, [key])
     loss_rel, grad_rel = abs(loss16 - loss32) / abs(loss32), _rel(g16, g32)
     assert loss16 != loss32  # bf16 did change the samples
