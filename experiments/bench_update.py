@@ -165,7 +165,8 @@ class Ours:
         from mafis_jax.data.synthetic import shaped_demonstrations
 
         self.spec, self.cfg = spec, cfg
-        self.demos = shaped_demonstrations(spec, jax.random.key(0), num_episodes)
+        # on the device, as the trainer holds them (a jitted scan indexes them with traced rows)
+        self.demos = jax.device_put(shaped_demonstrations(spec, jax.random.key(0), num_episodes))
         self.make = make_mafis
         algo = make_mafis(cfg, spec)
         self.state0 = jax.jit(algo.init)(jax.random.key(1), self.demos)

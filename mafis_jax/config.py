@@ -201,7 +201,8 @@ class SGLDConfig:
     """Matmul precision of the K steps' critic gradients (the loss keeps the default): float32,
     tf32 (TensorFloat-32 on GPU, float32 elsewhere), bfloat16 operands with fp32 accumulation,
     or bfloat16_out (bf16 operands and bf16 products, fp32 accumulation inside each product);
-    "auto": bfloat16 on GPU (its loss and gradient stay close to fp32's), float32 elsewhere."""
+    "auto": bfloat16_out on GPU (the faster one there, its loss and gradient as close to fp32's as
+    bfloat16's), float32 elsewhere."""
     implementation: Literal["auto", "xla", "pallas"] = "auto"
     """The K steps as a lax.scan ("xla") or one fused Pallas/Triton kernel ("pallas", GPU; keeps
     the critic's activations on chip; widths must be powers of two >= 16); "auto": xla, the

@@ -183,20 +183,27 @@ def pallas_supported(w: MLPWeights | tuple[int, ...]) -> bool:
 
 
 def resolve_precision(precision: str) -> Precision:
-    """"auto" -> "bfloat16" on a GPU backend, else "float32"."""
+    """"auto" -> "bfloat16_out" on a GPU backend, else "float32".
+
+    On one H200 (experiments/results/bench_update_h200.json, Ant paper shapes) bf16 products
+    made the lax.scan update 11.7 ms against 13.5 ms with fp32 products, at the same distance
+    from the all-fp32 update (loss 1.5e-4, gradient 4.2e-3 relative).
+    """
     if precision not in ("auto", "float32", "tf32", "bfloat16", "bfloat16_out"):
         raise ValueError(f"SGLD precision must be auto|float32|tf32|bfloat16|bfloat16_out, got {precision!r}")
     if precision == "auto":
-        return "bfloat16" if jax.default_backend() == "gpu" else "float32"
+        return "bfloat16_out" if jax.default_backend() == "gpu" else "float32"
     return precision
 
 
 def resolve_implementation(implementation: str) -> str:
     """"auto" -> "xla" (the K steps as a ``lax.scan``); "pallas" only when asked for.
 
-    Measured side by side on one H100 (experiments/results/bench_update.json, Ant paper
-    shapes): the lax.scan in bfloat16 takes 16.4 ms per update, the best Pallas kernel that
-    compiles 25.6 ms. The kernel checks its own width requirement (``pallas_supported``).
+    Measured side by side at the Ant paper shapes: on one H100 (experiments/results/
+    bench_update.json) the lax.scan in bfloat16 took 16.4 ms per update and the best Pallas
+    kernel 25.6 ms; on one H200 (bench_update_h200.json) the lax.scan with bf16 products took
+    11.7 ms and the best streaming fused-top-layer kernel 25.8 ms. The kernel checks its own
+    width requirement (``pallas_supported``).
     """
     if implementation not in ("auto", "xla", "pallas"):
         raise ValueError(f"SGLD implementation must be auto|xla|pallas, got {implementation!r}")

@@ -162,12 +162,13 @@ def test_bf16_sampler_keeps_loss_and_gradient_within_1e2(precision):
     assert grad_rel < 0.5 * _rel(g_other, g32), "bf16 moved the gradient as much as a fresh key"
 
 
-def test_bf16_sampler_still_recovers_the_bandit_expert():
+@pytest.mark.parametrize("precision", ["bfloat16", "bfloat16_out"])
+def test_bf16_sampler_still_recovers_the_bandit_expert(precision):
     env = ContinuousBandit()
     cfg = MafisConfig.paper_defaults(
         discrete=False, batch_size=64, target_tau=0.05,
         network=NetworkConfig(critic_hidden=(32, 32), mixer_hidden=(16,)),
-        sgld=SGLDConfig(num_steps=10, num_samples=8, precision="bfloat16"),
+        sgld=SGLDConfig(num_steps=10, num_samples=8, precision=precision),
     )
     demos, _ = rollout(env, env.expert_step, (), None, jax.random.key(0), 64)
     algo = make_mafis(cfg, EnvSpec.from_env(env))
