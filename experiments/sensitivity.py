@@ -61,6 +61,9 @@ class SensitivityArgs:
     final_episodes: int | None = None
     out: Path | None = None
     """Sweep directory (default: runs/sensitivity_<param>_<task>; resumable)."""
+    rows_per_program: int | None = None
+    """At most this many (grid point, seed) rows per vmapped program (default: all of a static
+    point's): e.g. 10 splits Figure 4's 20 rows into two programs, each within one GPU command."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -79,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     grid = parse_grid([spec], task.algo_cfg)
     res = run_sweep(task, "mafis", grid, out=out, run_cfg=run_cfg, title=f"{env_id}: MAFIS vs {param}",
-                    note=note)
+                    note=note, rows_per_program=args.rows_per_program)
     RESULTS.mkdir(parents=True, exist_ok=True)
     for src, ext in ((res.results_path, "json"), (res.plot_path, "png")):
         (RESULTS / f"{name}.{ext}").write_bytes(src.read_bytes())

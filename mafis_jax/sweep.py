@@ -19,7 +19,9 @@ A grid field is either
 Layout of ``out``::
 
     sweep.json                      the grid (a rerun with another grid is refused)
-    programs/<static point>/        the trainer's run directory of one program (resumable)
+    programs/<static point>/        the trainer's run directory of one program (resumable);
+                                    ``<static point>.part<k>of<n>`` when ``rows_per_program``
+                                    splits a static point's rows over n programs
     runs/<grid point>/seed_<s>/     one run directory per (grid point, seed): its own config
                                     (the point's values), checkpoint, metrics, eval.json;
                                     ``mafis eval`` and ``load_policy`` open it
@@ -375,6 +377,7 @@ def run_sweep(
     quiet: bool = False,
     title: str | None = None,
     note: str | None = None,
+    rows_per_program: int | None = None,
     say: Callable[[str], None] = print,
 ) -> SweepResult:
     """Train every grid point x ``run_cfg.num_seeds`` seeds of ``method`` on ``task`` (offline).
@@ -388,6 +391,9 @@ def run_sweep(
         algo_cfg: the base MAFIS config (default: the profile's).
         quiet: no progress bars from the trainer.
         title, note: the plot's title and a line under it (e.g. a reduced budget).
+        rows_per_program: at most this many vmapped (grid point, seed) rows per program
+            (default: all the rows of a static point). Smaller programs each take less time,
+            so a sweep stopped by a time limit loses less; the rows train the same either way.
     Raises:
         ConfigMismatchError: ``out`` holds another sweep; ValueError: bad grid values.
     """
@@ -403,6 +409,8 @@ def run_sweep(
         "num_seeds": seeds, "seed": run_cfg.seed, "data_sha1": task.source.get("sha1"),
         "base_config": json.loads(json.dumps(dataclasses.asdict(base))),
     })
+    if rows_per_program is not None and rows_per_program < 1:
+        raise ValueError(f"rows_per_program must be >= 1, got {rows_per_program}")
     statics, rows_v = grid.static_points(), grid.vmapped_points()
     ordered = list(grid.fields)
     points = {
@@ -449,20 +457,24 @@ def run_sweep(
 
     trained: list[str] = []
     t0 = time.time()
-    for i, st in enumerate(statics):
-        mine = [points[i, j] for j in range(len(rows_v))]
-        if all(finished(p) for p in mine):
+    all_rows = [(j, s) for j in range(len(rows_v)) for s in range(seeds)]
+    size = rows_per_program or len(all_rows)
+    slices = [all_rows[a:a + size] for a in range(0, len(all_rows), size)]
+    programs = [(i, st, part, rows) for i, st in enumerate(statics) for part, rows in enumerate(slices)]
+    for i, st, part, rows in programs:
+        if all(_point_done(seed_dir(points[i, j], s), run_cfg.num_updates) for j, s in rows):
             continue
+        mine = [points[i, j] for j in sorted({j for j, _ in rows})]
         cfg = apply_point(base, st)
         algo, cfg = make_algo(method, cfg, EnvSpec.from_env(task.env))
-        rows = [(j, s) for j in range(len(rows_v)) for s in range(seeds)]
+        name = point_name(st) if len(slices) == 1 else f"{point_name(st)}.part{part + 1}of{len(slices)}"
         prog_cfg = dataclasses.replace(run_cfg, num_seeds=len(rows))
         record = run_config(algo, cfg, task.env, task.preset.env_options, task.profile, data=task.source)
         record = record.replace(extra={"sweep_rows": [
             {"values": {k: rows_v[j][k] for k in grid.vmapped}, "seed": run_cfg.seed + s}
             for j, s in rows
         ]})
-        prog_dir = out / "programs" / point_name(st)
+        prog_dir = out / "programs" / name
         if (prog_dir / ckpt.CONFIG_FILE).is_file():
             saved = read_record(prog_dir).extra.get("sweep_rows")
             if saved != json.loads(json.dumps(record.extra["sweep_rows"])):
@@ -475,7 +487,7 @@ def run_sweep(
                 state = _set_leaf(state, VMAPPED[f], vals)
             return state
 
-        say(f"program {point_name(st)}: {len(rows)} row(s) "
+        say(f"program {name}: {len(rows)} row(s) "
             f"({', '.join(p.name for p in mine)}) x {run_cfg.num_updates} updates")
         result = run_training(
             prog_cfg, _hparam_algo(algo) if grid.vmapped else algo, task.demos, prog_dir,
@@ -491,7 +503,7 @@ def run_sweep(
             write_record(dest, rec.replace(
                 algo_config=point_cfg, run=dataclasses.replace(run_cfg, num_seeds=1, seed=run_cfg.seed + s),
             ))
-        trained.append(point_name(st))
+        trained.append(name)
         done = sum(finished(p) for p in points.values())
         say(f"[{done}/{total} grid points done] {time.time() - t0:.0f} s")
         if done < total:
@@ -603,6 +615,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--final-episodes", type=int, default=None)
     p.add_argument("--out", default=None, help="sweep directory (default: runs/sweep_<method>_<task>)")
     p.add_argument("--overwrite", action="store_true", help="delete --out first instead of resuming")
+    p.add_argument("--rows-per-program", type=int, default=None,
+                   help="at most this many (grid point, seed) rows per vmapped program (default: all of a "
+                   "static point's); smaller programs lose less to a time limit")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
     from mafis_jax.presets import task_name
@@ -614,7 +629,8 @@ def main(argv: list[str] | None = None) -> int:
     grid = parse_grid(args.grid, task.algo_cfg)
     run_cfg = budget(task, updates=args.updates, seeds=args.seeds, eval_every=args.eval_every,
                      curve_episodes=args.eval_episodes, final_episodes=args.final_episodes)
-    res = run_sweep(task, args.method, grid, out=out, run_cfg=run_cfg, quiet=args.quiet)
+    res = run_sweep(task, args.method, grid, out=out, run_cfg=run_cfg, quiet=args.quiet,
+                    rows_per_program=args.rows_per_program)
     for r in res.points:
         print(f"{r.point.name}: return {np.mean(r.returns):.2f} +- {np.std(r.returns):.2f} "
               f"over {len(r.returns)} seeds")

@@ -60,6 +60,18 @@ def test_a_vmapped_grid_point_equals_it_trained_alone(task, tmp_path):
     other = ckpt.restore_checkpoint(res.points[0].run_dirs[0], mine, 2)
     assert not all(np.allclose(a, b) for a, b in
                    zip(jax.tree.leaves(other.params.net), jax.tree.leaves(mine.params.net), strict=True))
+    # the same rows split over programs of one row each train the same points
+    split = run_sweep(task, "mafis", grid, out=tmp_path / "split", run_cfg=run, algo_cfg=SMALL,
+                      quiet=True, say=lambda s: None, rows_per_program=1)
+    assert split.trained == ["all.part1of2", "all.part2of2"]
+    for p_split, p_one in zip(split.points, res.points, strict=True):
+        a_ = ckpt.restore_checkpoint(p_split.run_dirs[0], mine, 2)
+        b_ = ckpt.restore_checkpoint(p_one.run_dirs[0], mine, 2)
+        for x, y in zip(jax.tree.leaves(a_), jax.tree.leaves(b_), strict=True):
+            np.testing.assert_allclose(np.asarray(x, np.float64), np.asarray(y, np.float64), rtol=2e-5, atol=2e-6)
+    with pytest.raises(ValueError, match="rows_per_program"):
+        run_sweep(task, "mafis", grid, out=tmp_path / "bad", run_cfg=run, algo_cfg=SMALL, quiet=True,
+                  say=lambda s: None, rows_per_program=0)
 
 
 @pytest.mark.slow  # ~2 min of compiles on 2 CPU cores: two programs, their evaluators, a run alone
