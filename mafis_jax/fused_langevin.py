@@ -149,7 +149,7 @@ def _grad_columns_fused_top(cols, e, c, act_in_rows, w_chunk, b_chunk, out_chunk
         part = jax.lax.dot_general(dz, w_chunk(i), (((dz.ndim - 1,), (1,)), ((), ())), precision=prec,
                                    preferred_element_type=jnp.float32)
         dh = part if dh is None else dh + part
-    dz = jnp.where(h > 0, dh, 0.0)  # h = relu(z_1) rounded: positive exactly where z_1 is
+    dz = jnp.where(h > 0, dh, 0.0)  # h = relu(z_1), rounded: positive where z_1 is (bf16 keeps fp32's range)
     return [jnp.sum(dz * w_j, axis=-1) for w_j in act_in_rows]
 
 

@@ -397,6 +397,8 @@ def run_sweep(
     Raises:
         ConfigMismatchError: ``out`` holds another sweep; ValueError: bad grid values.
     """
+    if rows_per_program is not None and rows_per_program < 1:
+        raise ValueError(f"rows_per_program must be >= 1, got {rows_per_program}")
     out = Path(out)
     run_cfg = run_cfg or task.run_cfg
     base = algo_cfg or task.algo_cfg
@@ -409,8 +411,6 @@ def run_sweep(
         "num_seeds": seeds, "seed": run_cfg.seed, "data_sha1": task.source.get("sha1"),
         "base_config": json.loads(json.dumps(dataclasses.asdict(base))),
     })
-    if rows_per_program is not None and rows_per_program < 1:
-        raise ValueError(f"rows_per_program must be >= 1, got {rows_per_program}")
     statics, rows_v = grid.static_points(), grid.vmapped_points()
     ordered = list(grid.fields)
     points = {

@@ -72,6 +72,7 @@ def test_a_vmapped_grid_point_equals_it_trained_alone(task, tmp_path):
     with pytest.raises(ValueError, match="rows_per_program"):
         run_sweep(task, "mafis", grid, out=tmp_path / "bad", run_cfg=run, algo_cfg=SMALL, quiet=True,
                   say=lambda s: None, rows_per_program=0)
+    assert not (tmp_path / "bad").exists()
 
 
 @pytest.mark.slow  # ~2 min of compiles on 2 CPU cores: two programs, their evaluators, a run alone
