@@ -161,6 +161,10 @@ class NetworkConfig:
                 raise ValueError(f"NetworkConfig.{name} must be {'|'.join(allowed)}, got {getattr(self, name)!r}")
 
 
+SGLD_PRECISIONS = ("auto", "float32", "tf32", "bfloat16", "bfloat16_out")  # SGLDConfig.precision
+SGLD_IMPLEMENTATIONS = ("auto", "xla", "pallas")  # SGLDConfig.implementation
+
+
 @dataclass(frozen=True, kw_only=True)
 class SGLDConfig:
     """Langevin sampler for pi_i(a | o) proportional to exp(k_i(s) Q_i(o, a) / alpha).
@@ -227,12 +231,12 @@ class SGLDConfig:
             raise ValueError(f"SGLDConfig.schedule must be polynomial|exponential|constant, got {self.schedule!r}")
         if self.init not in ("uniform", "normal"):
             raise ValueError(f"SGLDConfig.init must be uniform|normal, got {self.init!r}")
-        if self.precision not in ("auto", "float32", "tf32", "bfloat16", "bfloat16_out"):
+        if self.precision not in SGLD_PRECISIONS:
+            raise ValueError(f"SGLDConfig.precision must be {'|'.join(SGLD_PRECISIONS)}, got {self.precision!r}")
+        if self.implementation not in SGLD_IMPLEMENTATIONS:
             raise ValueError(
-                f"SGLDConfig.precision must be auto|float32|tf32|bfloat16|bfloat16_out, got {self.precision!r}"
+                f"SGLDConfig.implementation must be {'|'.join(SGLD_IMPLEMENTATIONS)}, got {self.implementation!r}"
             )
-        if self.implementation not in ("auto", "xla", "pallas"):
-            raise ValueError(f"SGLDConfig.implementation must be auto|xla|pallas, got {self.implementation!r}")
         if self.pallas_chunk and (self.pallas_chunk < 16 or self.pallas_chunk & (self.pallas_chunk - 1)):
             raise ValueError(f"SGLDConfig.pallas_chunk must be 0 or a power of two >= 16, got {self.pallas_chunk}")
         for name in ("pallas_block_rows", "pallas_num_warps"):

@@ -44,7 +44,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from mafis_jax import sgld
-from mafis_jax.config import SGLDConfig
+from mafis_jax.config import SGLD_IMPLEMENTATIONS, SGLD_PRECISIONS, SGLDConfig
 
 __all__ = [
     "MLPWeights", "energy_grad", "langevin_mlp", "pallas_supported", "resolve_implementation", "resolve_precision",
@@ -129,19 +129,17 @@ def _grad_columns_fused_top(cols, e, c, act_in_rows, w_chunk, b_chunk, out_chunk
     forward and backward of the top layer run block by block (the chunk accessors return
     W[:, block] f32[H0, C], b[block], w_out[block]) and no (rows, H1) tile is ever formed.
     Both products read the same block of W: the backward one contracts its column axis
-    (``dz @ W[:, block]^T`` as a ``dot_general``), so the kernel holds one copy of W
-    (256 x 256 bf16 = 128 KB) rather than W and its transpose.
+    (``dz @ W[:, block]^T`` as a ``dot_general``), so one copy of each block serves both.
+    How many copies stay on chip is the compiler's choice: with every block hoisted out of the
+    K loop, the GPU machine's Triton asked for 256 KB of shared memory, twice W's 128 KB in
+    bf16 (``stream`` keeps the blocks in the loop).
     """
     dt = _matmul_dtype(precision)
     prec = _lax_precision(precision)
-
-    def first_layer():
-        z = e
-        for j, a_j in enumerate(cols):
-            z = z + a_j[..., None] * act_in_rows[j]
-        return z
-
-    h = jnp.maximum(first_layer(), 0.0).astype(dt)
+    z = e  # z_1 = e + a W_a
+    for j, a_j in enumerate(cols):
+        z = z + a_j[..., None] * act_in_rows[j]
+    h = jnp.maximum(z, 0.0).astype(dt)
     dh = None
     for i in range(num_chunks):
         z = jnp.dot(h, w_chunk(i), precision=prec, preferred_element_type=jnp.float32) + b_chunk(i)
@@ -189,8 +187,8 @@ def resolve_precision(precision: str) -> Precision:
     made the lax.scan update 11.7 ms against 13.5 ms with fp32 products, at the same distance
     from the all-fp32 update (loss 1.5e-4, gradient 4.2e-3 relative).
     """
-    if precision not in ("auto", "float32", "tf32", "bfloat16", "bfloat16_out"):
-        raise ValueError(f"SGLD precision must be auto|float32|tf32|bfloat16|bfloat16_out, got {precision!r}")
+    if precision not in SGLD_PRECISIONS:
+        raise ValueError(f"SGLD precision must be {'|'.join(SGLD_PRECISIONS)}, got {precision!r}")
     if precision == "auto":
         return "bfloat16_out" if jax.default_backend() == "gpu" else "float32"
     return precision
@@ -205,8 +203,8 @@ def resolve_implementation(implementation: str) -> str:
     11.7 ms and the best streaming fused-top-layer kernel 25.8 ms. The kernel checks its own
     width requirement (``pallas_supported``).
     """
-    if implementation not in ("auto", "xla", "pallas"):
-        raise ValueError(f"SGLD implementation must be auto|xla|pallas, got {implementation!r}")
+    if implementation not in SGLD_IMPLEMENTATIONS:
+        raise ValueError(f"SGLD implementation must be {'|'.join(SGLD_IMPLEMENTATIONS)}, got {implementation!r}")
     if implementation == "auto":
         return "xla"
     return implementation

@@ -3,10 +3,10 @@
 * The hand-written critic action gradient equals autodiff; the fused K steps (``lax.scan``
   and the Pallas kernel, run by its interpreter on CPU) equal :func:`mafis_jax.sgld.langevin`
   with autodiff of the same energy, for one key.
-* bfloat16 matmuls in the sampler (bf16 operands; also with bf16 products) keep one continuous update's loss and gradient within
-  1e-2 relative of fp32 on the same batch and key (and well inside the Monte-Carlo spread
-  of a fresh key), and a short training run on the continuous bandit probe still recovers
-  the expert. ("tf32" equals fp32 on CPU; the GPU benchmark measures it.)
+* bfloat16 matmuls in the sampler (bf16 operands; also with bf16 products) keep one
+  continuous update's loss and gradient within 1e-2 relative of fp32 on the same batch and
+  key (and well inside the Monte-Carlo spread of a fresh key), and a short training run on
+  the continuous bandit probe still recovers the expert. ("tf32" equals fp32 on CPU; the GPU benchmark measures it.)
 """
 
 import dataclasses
