@@ -63,7 +63,7 @@ class SensitivityArgs:
     """Sweep directory (default: runs/sensitivity_<param>_<task>; resumable)."""
     rows_per_program: int | None = None
     """At most this many (grid point, seed) rows per vmapped program (default: all of a static
-    point's): e.g. 10 splits Figure 4's 20 rows into two programs, each within one GPU command."""
+    point's): e.g. 10 splits Figure 4's 20 rows into two programs of half the time each."""
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -131,8 +131,8 @@ def _grad_columns_fused_top(cols, e, c, act_in_rows, w_chunk, b_chunk, out_chunk
     Both products read the same block of W: the backward one contracts its column axis
     (``dz @ W[:, block]^T`` as a ``dot_general``), so one copy of each block serves both.
     How many copies stay on chip is the compiler's choice: with every block hoisted out of the
-    K loop, the GPU machine's Triton asked for 256 KB of shared memory, twice W's 128 KB in
-    bf16 (``stream`` keeps the blocks in the loop).
+    K loop, the Triton of jaxlib 0.11.2 on an H100 asked for 256 KB of shared memory, twice
+    W's 128 KB in bf16 (``stream`` keeps the blocks in the loop).
     """
     dt = _matmul_dtype(precision)
     prec = _lax_precision(precision)
