@@ -73,6 +73,11 @@ VARIANTS = {  # name -> SGLDConfig overrides (continuous)
                                             pallas_stream=True, pallas_block_rows=b, pallas_num_warps=w)
        for c, b, w in ((32, 64, 4), (64, 64, 4), (64, 64, 8), (32, 128, 8), (64, 128, 8), (128, 64, 4),
                        (16, 64, 4), (32, 32, 4))},
+    # two GEMM kernels per step (forward with the mask, backward with the Langevin step), the K
+    # steps a lax.scan: "c" is the backward kernel's column block (0: whole layer)
+    **{f"pallas_steps_c{c}_b{b}_w{w}": dict(implementation="pallas_steps", precision="bfloat16", pallas_chunk=c,
+                                             pallas_block_rows=b, pallas_num_warps=w)
+       for c in (0, 64) for b in (64, 128) for w in (4, 8)},
 }
 DISC_VARIANTS = {"unroll_1": 1, "unroll_full": 0}
 

@@ -162,7 +162,7 @@ class NetworkConfig:
 
 
 SGLD_PRECISIONS = ("auto", "float32", "tf32", "bfloat16", "bfloat16_out")  # SGLDConfig.precision
-SGLD_IMPLEMENTATIONS = ("auto", "xla", "pallas")  # SGLDConfig.implementation
+SGLD_IMPLEMENTATIONS = ("auto", "xla", "pallas", "pallas_steps")  # SGLDConfig.implementation
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -207,7 +207,7 @@ class SGLDConfig:
     or bfloat16_out (bf16 operands and bf16 products, fp32 accumulation inside each product);
     "auto": bfloat16_out on GPU (the faster one there, its loss and gradient as close to fp32's as
     bfloat16's), float32 elsewhere."""
-    implementation: Literal["auto", "xla", "pallas"] = "auto"
+    implementation: Literal["auto", "xla", "pallas", "pallas_steps"] = "auto"
     """The K steps as a lax.scan ("xla") or one fused Pallas/Triton kernel ("pallas", GPU; keeps
     the critic's activations on chip; widths must be powers of two >= 16); "auto": xla, the
     faster of the two at the paper's shapes on the GPUs measured."""

@@ -315,6 +315,113 @@ def _pallas_langevin(hp, e_rows, c_rows, a_rows, noise, w: MLPWeights, *, cfg: S
     return out[:, :R].T
 
 
+# ---- Pallas, one pair of GEMM kernels per step ---------------------------------------------
+
+
+def _first_layer(e, a_ref, wa_ref, d: int, cols=None):
+    """z_1 = e + a W_a on one block of rows: e f32[BM, C], a_ref (d, BM), wa_ref (d, C) -> f32[BM, C]."""
+    z = e.astype(jnp.float32)
+    for j in range(d):
+        z = z + a_ref[j, :][:, None] * (wa_ref[j, :] if cols is None else wa_ref[j, cols])[None, :]
+    return z
+
+
+def _forward_kernel(e_ref, c_ref, a_ref, wa_ref, w_ref, b_ref, wo_ref, dz_ref, *, d: int, precision: Precision):
+    """dz = 1[h W + b > 0] * (c w_out) for one (row block, column block), h = relu(e + a W_a)."""
+    h = jnp.maximum(_first_layer(e_ref[...], a_ref, wa_ref, d), 0.0).astype(_matmul_dtype(precision))
+    z = jnp.dot(h, w_ref[...], precision=_lax_precision(precision), preferred_element_type=jnp.float32) + b_ref[...]
+    dz_ref[...] = jnp.where(z > 0, c_ref[...][:, None] * wo_ref[...][None, :], 0.0).astype(dz_ref.dtype)
+
+
+def _backward_step_kernel(hp_ref, dz_ref, e_ref, a_ref, noise_ref, wa_ref, w_ref, out_ref, *, cfg: SGLDConfig,
+                          d: int, chunk: int, precision: Precision):
+    """g = (1[z_1 > 0] * (dz W^T)) W_a^T, then one Langevin step of the block's actions.
+
+    The first layer's columns go in blocks of ``chunk``: each block's dh = dz W[block]^T is masked
+    and reduced against W_a[:, block] at once, so only a (BM, chunk) tile is live.
+    """
+    from jax.experimental import pallas as pl
+
+    eps, sigma, delta, eta = hp_ref[0], hp_ref[1], hp_ref[2], hp_ref[3]
+    dz = dz_ref[...]
+    H0 = e_ref.shape[1]
+    g = [None] * d
+    for i in range(H0 // chunk):
+        cols = pl.ds(i * chunk, chunk)
+        dh = jax.lax.dot_general(dz, w_ref[cols, :], (((1,), (1,)), ((), ())), precision=_lax_precision(precision),
+                                 preferred_element_type=jnp.float32)
+        dh = jnp.where(_first_layer(e_ref[:, cols], a_ref, wa_ref, d, cols) > 0, dh, 0.0)
+        for j in range(d):
+            part = jnp.sum(dh * wa_ref[j, cols][None, :], axis=-1)
+            g[j] = part if g[j] is None else g[j] + part
+    for j in range(d):
+        gj = jnp.clip(g[j], -cfg.grad_clip, cfg.grad_clip)
+        inc = jnp.clip(eta * (eps * gj + sigma * noise_ref[j, :]), -delta, delta)
+        out_ref[j, :] = jnp.clip(a_ref[j, :] + inc, -cfg.action_clip, cfg.action_clip)
+
+
+@functools.partial(
+    jax.jit, static_argnames=("shape", "cfg", "precision", "block_rows", "num_warps", "num_stages", "chunk", "interpret"),
+)
+def _pallas_steps(key, hp, e_rows, c_rows, a_rows, w: MLPWeights, *, shape: tuple[int, ...], cfg: SGLDConfig,
+                  precision: Precision, block_rows: int, num_warps: int, num_stages: int, chunk: int, interpret: bool):
+    """K steps, each one forward and one backward-and-step kernel; the loop is a ``lax.scan``.
+
+    Rows layout: e_rows f32[R, H0], c_rows f32[R], a_rows f32[R, d] -> f32[R, d]; ``shape`` is the
+    actions' shape (B, N, n, d), from which each step's noise is drawn as :func:`sgld.langevin`
+    draws it. hp = (eps, sigma, delta).
+    """
+    from jax.experimental import pallas as pl
+
+    R, d = a_rows.shape
+    H0, H1 = w.hidden_w[0].shape
+    R_pad = -(-R // block_rows) * block_rows
+    pad = R_pad - R
+    dt = _matmul_dtype(precision)
+    ww = w.cast(dt)
+    e_p = jnp.pad(e_rows, ((0, pad), (0, 0))).astype(dt)  # read twice per step: the step's largest input
+    c_p = jnp.pad(c_rows, (0, pad))
+    a_t = jnp.pad(a_rows.T, ((0, 0), (0, pad)))  # (d, rows): each action coordinate a contiguous row
+    rows = lambda i: (i, 0)
+    kwargs = {}
+    if not interpret:
+        from jax.experimental.pallas import triton as plgpu
+
+        kwargs["compiler_params"] = plgpu.CompilerParams(num_warps=num_warps, num_stages=num_stages)
+    full = lambda x: pl.BlockSpec(x.shape, lambda i, _n=x.ndim: (0,) * _n)
+    act = pl.BlockSpec((d, block_rows), lambda i: (0, i))
+    forward = pl.pallas_call(
+        functools.partial(_forward_kernel, d=d, precision=precision),
+        out_shape=jax.ShapeDtypeStruct((R_pad, H1), dt),
+        grid=(R_pad // block_rows,),
+        in_specs=[pl.BlockSpec((block_rows, H0), rows), pl.BlockSpec((block_rows,), lambda i: (i,)), act,
+                  full(ww.act_in), full(ww.hidden_w[0]), full(ww.hidden_b[0]), full(ww.out)],
+        out_specs=pl.BlockSpec((block_rows, H1), rows),
+        interpret=interpret, name="langevin_forward", **kwargs,
+    )
+    backward = pl.pallas_call(
+        functools.partial(_backward_step_kernel, cfg=cfg, d=d, chunk=min(chunk or H0, H0), precision=precision),
+        out_shape=jax.ShapeDtypeStruct((d, R_pad), jnp.float32),
+        grid=(R_pad // block_rows,),
+        in_specs=[pl.BlockSpec((4,), lambda i: (0,)), pl.BlockSpec((block_rows, H1), rows),
+                  pl.BlockSpec((block_rows, H0), rows), act, act, full(ww.act_in), full(ww.hidden_w[0])],
+        out_specs=act,
+        interpret=interpret, name="langevin_backward_step", **kwargs,
+    )
+
+    def body(a_t, xs):
+        eta, k = xs
+        noise = jax.random.normal(k, shape, jnp.float32).reshape(R, d)
+        noise_t = jnp.pad(noise.T, ((0, 0), (0, pad)))
+        dz = forward(e_p, c_p, a_t, ww.act_in, ww.hidden_w[0], ww.hidden_b[0], ww.out)
+        a_t = backward(jnp.concatenate([hp, eta[None]]), dz, e_p, a_t, noise_t, ww.act_in, ww.hidden_w[0])
+        return a_t, None
+
+    xs = (jnp.asarray(sgld.step_sizes(cfg)), jax.random.split(key, cfg.num_steps))
+    a_t, _ = jax.lax.scan(body, a_t, xs)
+    return a_t[:, :R].T
+
+
 def langevin_mlp(
     key: jax.Array,
     w: MLPWeights,
@@ -390,8 +497,21 @@ def langevin_mlp(
         return sgld.langevin(key, None, actions, cfg, eps=eps, sigma=sigma, delta=delta, grad_fn=grad_fn)
     if not pallas_supported(widths):
         raise ValueError(f"langevin_mlp: the Pallas kernel needs power-of-two widths >= 16, got {widths}")
-    if precision == "bfloat16_out":  # the kernel's products never leave the chip
+    if precision == "bfloat16_out":  # the kernels' products stay on chip; what leaves it is bf16 anyway
         precision = "bfloat16"
+    if implementation == "pallas_steps":
+        if len(w.hidden_w) != 1:
+            raise ValueError(f"langevin_mlp: implementation 'pallas_steps' needs a 2-layer critic, got widths {widths}")
+        R = B * N * n
+        e_rows = jnp.broadcast_to(embed[:, None], (B, N, n, embed.shape[-1])).reshape(R, -1)
+        c_rows = jnp.broadcast_to(weight[:, None], (B, N, n)).reshape(R)
+        hp = jnp.stack([jnp.asarray(x, jnp.float32) for x in (eps, sigma, delta)])
+        out = _pallas_steps(
+            key, hp, e_rows, c_rows, jax.lax.stop_gradient(actions).reshape(R, d), w, shape=actions.shape, cfg=cfg,
+            precision=precision, block_rows=block_rows, num_warps=num_warps, num_stages=num_stages, chunk=chunk,
+            interpret=interpret,
+        )
+        return jax.lax.stop_gradient(out.reshape(B, N, n, d))
     keys = jax.random.split(key, cfg.num_steps)
     noise = jax.vmap(lambda k: jax.random.normal(k, actions.shape, jnp.float32))(keys)  # [K, B, N, n, d]
     R = B * N * n

@@ -74,6 +74,10 @@ def test_fused_langevin_matches_generic_sampler(hidden, block_rows):
             fused = fl.langevin_mlp(key, w, e, c, a0, cfg, implementation="pallas", interpret=True,
                                     block_rows=block_rows, chunk=16, stream=stream, **kw)
             np.testing.assert_allclose(fused, want, atol=2e-6)
+        for chunk in (0, 16):  # two GEMM kernels per step; the backward one by column blocks of 16
+            steps = fl.langevin_mlp(key, w, e, c, a0, cfg, implementation="pallas_steps", interpret=True,
+                                    block_rows=block_rows, chunk=chunk, **kw)
+            np.testing.assert_allclose(steps, want, atol=2e-6)
     bf = fl.langevin_mlp(key, w, e, c, a0, cfg, implementation="pallas", interpret=True, block_rows=block_rows,
                          precision="bfloat16", **kw)
     np.testing.assert_allclose(bf, fl.langevin_mlp(key, w, e, c, a0, cfg, precision="bfloat16", **kw), atol=2e-6)
@@ -92,6 +96,7 @@ def test_pallas_kernel_vmaps_over_seeds():
     want = run("xla")
     assert not np.allclose(want[0], want[1])
     np.testing.assert_allclose(run("pallas"), want, atol=2e-6)
+    np.testing.assert_allclose(run("pallas_steps"), want, atol=2e-6)
 
 
 def test_bad_inputs_are_named():
@@ -103,6 +108,10 @@ def test_bad_inputs_are_named():
     with pytest.raises(ValueError, match="power-of-two"):
         w3 = w.replace(act_in=jnp.zeros((3, 24)))
         fl.langevin_mlp(jax.random.key(0), w3, jnp.zeros((5, 2, 24)), c, a0, SGLDConfig(), implementation="pallas")
+    with pytest.raises(ValueError, match="2-layer critic"):
+        nets3, net3, _ = _critic((16, 16, 16))
+        fl.langevin_mlp(jax.random.key(0), nets3.critic_mlp_weights(net3), e, c, a0, SGLDConfig(),
+                        implementation="pallas_steps")
     with pytest.raises(ValueError, match="SGLDConfig.precision"):
         SGLDConfig(precision="fp8")
 
