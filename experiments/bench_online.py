@@ -7,7 +7,7 @@ their loop does at most 1 / 0.1057 = 9.46 updates/s, Python env steps not counte
 expert transitions), the baseline that the env steps and the replay half add to, and the two
 other parts of an online update apart: ``env_only`` (the env steps under random actions) and,
 for continuous tasks, ``behaviour_only`` (the behaviour policy's SGLD for every env).
-``--variant`` overrides the sampler with one of ``experiments.bench_update.VARIANTS``.
+``--variant`` overrides the sampler with a named variant of ``experiments.bench_update``.
 
 Throughput does not depend on what the demonstrations contain, so without a shipped
 ``<task>.h5`` it uses uniformly random demonstrations of the same shapes. The env is
@@ -63,8 +63,8 @@ class BenchArgs:
     demo_episodes: int = 2
     """Random demonstration episodes when the task has no shipped data."""
     variant: str | None = None
-    """Override the preset's sampler with a variant of ``experiments.bench_update.VARIANTS``
-    (implementation, precision, Pallas tiling; e.g. xla_bf16out, pallas_steps_c0_b64_w8)."""
+    """Override the preset's sampler with a named variant of ``experiments.bench_update``
+    (implementation, precision, Pallas tiling; e.g. xla_bf16out, pallas_steps_b128_w8_s3_k64_n128_c64)."""
     buffer_capacity: int | None = None
     """Override the preset's replay capacity (to check that a write costs O(rows), not O(capacity))."""
     out: Path | None = None
@@ -307,11 +307,13 @@ def main(argv: list[str] | None = None) -> int:
     preset = load_preset(args.task)
     cfg, _ = preset.profile(args.profile)
     if args.variant:
-        from experiments.bench_update import VARIANTS
+        from experiments.bench_update import variant_config
 
-        if args.variant not in VARIANTS:
-            raise SystemExit(f"bench_online: unknown --variant {args.variant!r}; known: {', '.join(VARIANTS)}")
-        cfg = dataclasses.replace(cfg, sgld=dataclasses.replace(cfg.sgld, **VARIANTS[args.variant]))
+        try:
+            over = variant_config(args.variant)
+        except ValueError as err:
+            raise SystemExit(f"bench_online: --variant: {err}") from None
+        cfg = dataclasses.replace(cfg, sgld=dataclasses.replace(cfg.sgld, **over))
     over = {k: v for k, v in (("num_envs", args.num_envs), ("buffer_capacity", args.buffer_capacity)) if v}
     online = dataclasses.replace(preset.online, **over)
     env = make(args.task, **preset.env_options)
@@ -352,8 +354,8 @@ def main(argv: list[str] | None = None) -> int:
         "sgld": {"num_samples": cfg.sgld.num_samples, "num_steps": cfg.sgld.num_steps,
                  "implementation": cfg.sgld.implementation, "precision": cfg.sgld.precision,
                  "resolved": _resolved(cfg), "variant": args.variant,
-                 "pallas": {"block_rows": cfg.sgld.pallas_block_rows, "num_warps": cfg.sgld.pallas_num_warps,
-                            "chunk": cfg.sgld.pallas_chunk}},
+                 "pallas": {k: getattr(cfg.sgld, k) for k in ("pallas_block_rows", "pallas_num_warps", "pallas_num_stages",
+                                                            "pallas_block_k", "pallas_block_cols", "pallas_chunk")}},
         "critic_hidden": list(cfg.network.critic_hidden),
         "mixer_hidden": list(cfg.network.mixer_hidden),
         "seeds": args.seeds,

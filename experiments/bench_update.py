@@ -73,12 +73,27 @@ VARIANTS = {  # name -> SGLDConfig overrides (continuous)
                                             pallas_stream=True, pallas_block_rows=b, pallas_num_warps=w)
        for c, b, w in ((32, 64, 4), (64, 64, 4), (64, 64, 8), (32, 128, 8), (64, 128, 8), (128, 64, 4),
                        (16, 64, 4), (32, 32, 4))},
-    # two GEMM kernels per step (forward with the mask, backward with the Langevin step), the K
-    # steps a lax.scan: "c" is the backward kernel's column block (0: whole layer)
-    **{f"pallas_steps_c{c}_b{b}_w{w}": dict(implementation="pallas_steps", precision="bfloat16", pallas_chunk=c,
-                                             pallas_block_rows=b, pallas_num_warps=w)
-       for c in (0, 64) for b in (64, 128) for w in (4, 8)},
 }
+# Two GEMM kernels per step (forward with the mask, backward with the Langevin step), the K steps a
+# lax.scan, by name: pallas_steps_b<rows>_w<warps>_s<stages>_k<contraction block>_n<forward column
+# block>_c<backward column block>, e.g. pallas_steps_b128_w8_s3_k64_n128_c64 (see variant_config).
+STEPS_FIELDS = {"b": "pallas_block_rows", "w": "pallas_num_warps", "s": "pallas_num_stages", "k": "pallas_block_k",
+                "n": "pallas_block_cols", "c": "pallas_chunk"}
+
+
+def variant_config(name: str) -> dict:
+    """SGLDConfig overrides of a named sampler variant (``VARIANTS`` or a pallas_steps tiling)."""
+    if name in VARIANTS:
+        return VARIANTS[name]
+    if name.startswith("pallas_steps"):
+        cfg = dict(implementation="pallas_steps", precision="bfloat16")
+        for tok in name.removeprefix("pallas_steps").split("_")[1:]:
+            if tok[:1] not in STEPS_FIELDS or not tok[1:].isdigit():
+                raise ValueError(f"variant {name!r}: bad tiling token {tok!r}; want one of "
+                                 f"{', '.join(k + '<int>' for k in STEPS_FIELDS)}")
+            cfg[STEPS_FIELDS[tok[0]]] = int(tok[1:])
+        return cfg
+    raise ValueError(f"unknown sampler variant {name!r}; known: {', '.join(VARIANTS)}, pallas_steps_<tiling>")
 DISC_VARIANTS = {"unroll_1": 1, "unroll_full": 0}
 
 
@@ -331,7 +346,7 @@ def bench_ours(args, result, save):
         if time.perf_counter() - T0 > args.budget_s:
             variants[name] = {"skipped": "time budget"}
             continue
-        over = VARIANTS[name]
+        over = variant_config(name)
         cfg = dataclasses.replace(base, sgld=dataclasses.replace(base.sgld, **over))
         log("continuous", name)
         try:
@@ -354,7 +369,7 @@ def bench_ours(args, result, save):
         cont["ours_ms"] = ok[best]["ms"]
         cont["tflops"] = ok[best]["tflops"]
         if args.chunk and args.chunk_continuous:
-            cfg = dataclasses.replace(base, sgld=dataclasses.replace(base.sgld, **VARIANTS[best]))
+            cfg = dataclasses.replace(base, sgld=dataclasses.replace(base.sgld, **variant_config(best)))
             try:
                 cont["ours_trainer_chunk_ms_per_update"] = ours.time_update(
                     cfg, warmup=1, repeats=3, chunk=args.chunk)["trainer_chunk_ms_per_update"]

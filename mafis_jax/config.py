@@ -208,16 +208,26 @@ class SGLDConfig:
     "auto": bfloat16_out on GPU (the faster one there, its loss and gradient as close to fp32's as
     bfloat16's), float32 elsewhere."""
     implementation: Literal["auto", "xla", "pallas", "pallas_steps"] = "auto"
-    """The K steps as a lax.scan ("xla") or one fused Pallas/Triton kernel ("pallas", GPU; keeps
-    the critic's activations on chip; widths must be powers of two >= 16); "auto": xla, the
-    faster of the two at the paper's shapes on the GPUs measured."""
+    """The K steps as a lax.scan ("xla"), one fused Pallas/Triton kernel ("pallas", GPU; keeps
+    the critic's activations on chip), or a lax.scan of two Pallas GEMM kernels per step
+    ("pallas_steps", GPU, 2-layer critic: the forward product with the first layer and the ReLU
+    mask fused in, the backward product with the mask, the reduction onto the action and the
+    step fused in). Pallas widths must be powers of two >= 16. "auto": see
+    ``fused_langevin.resolve_implementation``."""
     pallas_block_rows: int = 64
     """Pallas kernel: (state, agent, sample) rows per program (a power of two)."""
     pallas_num_warps: int = 8
     """Pallas kernel: Triton warps per program."""
     pallas_chunk: int = 0
     """Pallas kernel, 2-layer critic: run the top layer's forward and backward fused in blocks
-    of this many columns (a power of two; 0: whole-layer matmuls)."""
+    of this many columns (a power of two; 0: whole-layer matmuls). pallas_steps: the backward
+    kernel's output column block (0: the whole layer)."""
+    pallas_block_cols: int = 0
+    """pallas_steps: the forward kernel's output column block (a power of two; 0: the whole layer)."""
+    pallas_block_k: int = 0
+    """pallas_steps: both products' contraction block (a power of two; 0: the whole width)."""
+    pallas_num_stages: int = 1
+    """Pallas: Triton software-pipelining stages of the kernels' loops."""
     pallas_stream: bool = False
     """Pallas kernel, with ``pallas_chunk``: re-read each column block of the top layer's weights
     from global memory at every step instead of holding all of them in shared memory."""
@@ -237,8 +247,12 @@ class SGLDConfig:
             raise ValueError(
                 f"SGLDConfig.implementation must be {'|'.join(SGLD_IMPLEMENTATIONS)}, got {self.implementation!r}"
             )
-        if self.pallas_chunk and (self.pallas_chunk < 16 or self.pallas_chunk & (self.pallas_chunk - 1)):
-            raise ValueError(f"SGLDConfig.pallas_chunk must be 0 or a power of two >= 16, got {self.pallas_chunk}")
+        for name in ("pallas_chunk", "pallas_block_cols", "pallas_block_k"):
+            v = getattr(self, name)
+            if v and (v < 16 or v & (v - 1)):
+                raise ValueError(f"SGLDConfig.{name} must be 0 or a power of two >= 16, got {v}")
+        if self.pallas_num_stages < 1:
+            raise ValueError(f"SGLDConfig.pallas_num_stages must be >= 1, got {self.pallas_num_stages}")
         for name in ("pallas_block_rows", "pallas_num_warps"):
             v = getattr(self, name)
             if v < 1 or v & (v - 1):

@@ -318,41 +318,61 @@ def _pallas_langevin(hp, e_rows, c_rows, a_rows, noise, w: MLPWeights, *, cfg: S
 # ---- Pallas, one pair of GEMM kernels per step ---------------------------------------------
 
 
-def _first_layer(e, a_ref, wa_ref, d: int, cols=None):
-    """z_1 = e + a W_a on one block of rows: e f32[BM, C], a_ref (d, BM), wa_ref (d, C) -> f32[BM, C]."""
+def _first_layer(e, a_ref, wa_ref, d: int, cols):
+    """z_1 = e + a W_a on a block: e f32|bf16[BM, C] (columns ``cols``), a_ref (d, BM), wa_ref (d, H0)."""
     z = e.astype(jnp.float32)
     for j in range(d):
-        z = z + a_ref[j, :][:, None] * (wa_ref[j, :] if cols is None else wa_ref[j, cols])[None, :]
+        z = z + a_ref[j, :][:, None] * wa_ref[j, cols][None, :]
     return z
 
 
-def _forward_kernel(e_ref, c_ref, a_ref, wa_ref, w_ref, b_ref, wo_ref, dz_ref, *, d: int, precision: Precision):
-    """dz = 1[h W + b > 0] * (c w_out) for one (row block, column block), h = relu(e + a W_a)."""
-    h = jnp.maximum(_first_layer(e_ref[...], a_ref, wa_ref, d), 0.0).astype(_matmul_dtype(precision))
-    z = jnp.dot(h, w_ref[...], precision=_lax_precision(precision), preferred_element_type=jnp.float32) + b_ref[...]
-    dz_ref[...] = jnp.where(z > 0, c_ref[...][:, None] * wo_ref[...][None, :], 0.0).astype(dz_ref.dtype)
+def _forward_kernel(e_ref, c_ref, a_ref, wa_ref, w_ref, b_ref, wo_ref, dz_ref, *, d: int, block_k: int,
+                    precision: Precision):
+    """dz = 1[h W + b > 0] * (c w_out) on one (row block, column block), h = relu(e + a W_a).
 
-
-def _backward_step_kernel(hp_ref, dz_ref, e_ref, a_ref, noise_ref, wa_ref, w_ref, out_ref, *, cfg: SGLDConfig,
-                          d: int, chunk: int, precision: Precision):
-    """g = (1[z_1 > 0] * (dz W^T)) W_a^T, then one Langevin step of the block's actions.
-
-    The first layer's columns go in blocks of ``chunk``: each block's dh = dz W[block]^T is masked
-    and reduced against W_a[:, block] at once, so only a (BM, chunk) tile is live.
+    The product runs over the first layer's columns in blocks of ``block_k`` (a loop that Triton
+    pipelines with ``num_stages``): each block of h is formed from its block of e, then multiplied.
     """
     from jax.experimental import pallas as pl
 
+    dt, prec = _matmul_dtype(precision), _lax_precision(precision)
+
+    def body(k, acc):
+        cols = pl.ds(k * block_k, block_k)
+        h = jnp.maximum(_first_layer(e_ref[:, cols], a_ref, wa_ref, d, cols), 0.0).astype(dt)
+        return acc + jnp.dot(h, w_ref[cols, :], precision=prec, preferred_element_type=jnp.float32)
+
+    acc = jnp.zeros(dz_ref.shape, jnp.float32)
+    z = jax.lax.fori_loop(0, e_ref.shape[1] // block_k, body, acc) + b_ref[...]
+    dz_ref[...] = jnp.where(z > 0, c_ref[...][:, None] * wo_ref[...][None, :], 0.0).astype(dz_ref.dtype)
+
+
+def _backward_step_kernel(hp_ref, dz_ref, e_ref, a_ref, noise_ref, wa_ref, wt_ref, out_ref, *, cfg: SGLDConfig,
+                          d: int, chunk: int, block_k: int, precision: Precision):
+    """g = (1[z_1 > 0] * (dz W^T)) W_a^T, then one Langevin step of the block's actions.
+
+    ``wt_ref`` holds W^T (H1, H0). The first layer's columns go in blocks of ``chunk``: each
+    block's dh = dz W^T[:, block] (over H1 in blocks of ``block_k``) is masked and reduced
+    against W_a[:, block] at once, so only a (BM, chunk) accumulator is live.
+    """
+    from jax.experimental import pallas as pl
+
+    prec = _lax_precision(precision)
     eps, sigma, delta, eta = hp_ref[0], hp_ref[1], hp_ref[2], hp_ref[3]
-    dz = dz_ref[...]
-    H0 = e_ref.shape[1]
+    H1, H0 = wt_ref.shape
     g = [None] * d
     for i in range(H0 // chunk):
-        cols = pl.ds(i * chunk, chunk)
-        dh = jax.lax.dot_general(dz, w_ref[cols, :], (((1,), (1,)), ((), ())), precision=_lax_precision(precision),
+        out_cols = pl.ds(i * chunk, chunk)
+
+        def body(k, acc, out_cols=out_cols):
+            rows = pl.ds(k * block_k, block_k)
+            return acc + jnp.dot(dz_ref[:, rows], wt_ref[rows, out_cols], precision=prec,
                                  preferred_element_type=jnp.float32)
-        dh = jnp.where(_first_layer(e_ref[:, cols], a_ref, wa_ref, d, cols) > 0, dh, 0.0)
+
+        dh = jax.lax.fori_loop(0, H1 // block_k, body, jnp.zeros((dz_ref.shape[0], chunk), jnp.float32))
+        dh = jnp.where(_first_layer(e_ref[:, out_cols], a_ref, wa_ref, d, out_cols) > 0, dh, 0.0)
         for j in range(d):
-            part = jnp.sum(dh * wa_ref[j, cols][None, :], axis=-1)
+            part = jnp.sum(dh * wa_ref[j, out_cols][None, :], axis=-1)
             g[j] = part if g[j] is None else g[j] + part
     for j in range(d):
         gj = jnp.clip(g[j], -cfg.grad_clip, cfg.grad_clip)
@@ -361,50 +381,59 @@ def _backward_step_kernel(hp_ref, dz_ref, e_ref, a_ref, noise_ref, wa_ref, w_ref
 
 
 @functools.partial(
-    jax.jit, static_argnames=("shape", "cfg", "precision", "block_rows", "num_warps", "num_stages", "chunk", "interpret"),
+    jax.jit,
+    static_argnames=("shape", "cfg", "precision", "block_rows", "block_cols", "block_k", "chunk", "num_warps",
+                     "num_stages", "interpret"),
 )
 def _pallas_steps(key, hp, e_rows, c_rows, a_rows, w: MLPWeights, *, shape: tuple[int, ...], cfg: SGLDConfig,
-                  precision: Precision, block_rows: int, num_warps: int, num_stages: int, chunk: int, interpret: bool):
+                  precision: Precision, block_rows: int, block_cols: int, block_k: int, chunk: int, num_warps: int,
+                  num_stages: int, interpret: bool):
     """K steps, each one forward and one backward-and-step kernel; the loop is a ``lax.scan``.
 
     Rows layout: e_rows f32[R, H0], c_rows f32[R], a_rows f32[R, d] -> f32[R, d]; ``shape`` is the
     actions' shape (B, N, n, d), from which each step's noise is drawn as :func:`sgld.langevin`
-    draws it. hp = (eps, sigma, delta).
+    draws it; hp = (eps, sigma, delta). Tiling: ``block_rows`` rows per program; the forward
+    kernel's output columns in blocks of ``block_cols``; the backward kernel's in blocks of
+    ``chunk``; both products' contraction in blocks of ``block_k`` (each capped at its width).
     """
     from jax.experimental import pallas as pl
 
     R, d = a_rows.shape
     H0, H1 = w.hidden_w[0].shape
+    block_cols, chunk = min(block_cols or H1, H1), min(chunk or H0, H0)
+    bk_fwd, bk_bwd = min(block_k or H0, H0), min(block_k or H1, H1)
     R_pad = -(-R // block_rows) * block_rows
     pad = R_pad - R
     dt = _matmul_dtype(precision)
     ww = w.cast(dt)
-    e_p = jnp.pad(e_rows, ((0, pad), (0, 0))).astype(dt)  # read twice per step: the step's largest input
+    wt = ww.hidden_w[0].T
+    e_p = jnp.pad(e_rows, ((0, pad), (0, 0))).astype(dt)  # read by both kernels at every step
     c_p = jnp.pad(c_rows, (0, pad))
     a_t = jnp.pad(a_rows.T, ((0, 0), (0, pad)))  # (d, rows): each action coordinate a contiguous row
-    rows = lambda i: (i, 0)
     kwargs = {}
     if not interpret:
         from jax.experimental.pallas import triton as plgpu
 
         kwargs["compiler_params"] = plgpu.CompilerParams(num_warps=num_warps, num_stages=num_stages)
-    full = lambda x: pl.BlockSpec(x.shape, lambda i, _n=x.ndim: (0,) * _n)
-    act = pl.BlockSpec((d, block_rows), lambda i: (0, i))
+    whole = lambda x: pl.BlockSpec(x.shape, lambda *_, _n=x.ndim: (0,) * _n)
     forward = pl.pallas_call(
-        functools.partial(_forward_kernel, d=d, precision=precision),
+        functools.partial(_forward_kernel, d=d, block_k=bk_fwd, precision=precision),
         out_shape=jax.ShapeDtypeStruct((R_pad, H1), dt),
-        grid=(R_pad // block_rows,),
-        in_specs=[pl.BlockSpec((block_rows, H0), rows), pl.BlockSpec((block_rows,), lambda i: (i,)), act,
-                  full(ww.act_in), full(ww.hidden_w[0]), full(ww.hidden_b[0]), full(ww.out)],
-        out_specs=pl.BlockSpec((block_rows, H1), rows),
+        grid=(R_pad // block_rows, H1 // block_cols),
+        in_specs=[pl.BlockSpec((block_rows, H0), lambda i, j: (i, 0)), pl.BlockSpec((block_rows,), lambda i, j: (i,)),
+                  pl.BlockSpec((d, block_rows), lambda i, j: (0, i)), whole(ww.act_in),
+                  pl.BlockSpec((H0, block_cols), lambda i, j: (0, j)), pl.BlockSpec((block_cols,), lambda i, j: (j,)),
+                  pl.BlockSpec((block_cols,), lambda i, j: (j,))],
+        out_specs=pl.BlockSpec((block_rows, block_cols), lambda i, j: (i, j)),
         interpret=interpret, name="langevin_forward", **kwargs,
     )
+    act = pl.BlockSpec((d, block_rows), lambda i: (0, i))
     backward = pl.pallas_call(
-        functools.partial(_backward_step_kernel, cfg=cfg, d=d, chunk=min(chunk or H0, H0), precision=precision),
+        functools.partial(_backward_step_kernel, cfg=cfg, d=d, chunk=chunk, block_k=bk_bwd, precision=precision),
         out_shape=jax.ShapeDtypeStruct((d, R_pad), jnp.float32),
         grid=(R_pad // block_rows,),
-        in_specs=[pl.BlockSpec((4,), lambda i: (0,)), pl.BlockSpec((block_rows, H1), rows),
-                  pl.BlockSpec((block_rows, H0), rows), act, act, full(ww.act_in), full(ww.hidden_w[0])],
+        in_specs=[pl.BlockSpec((4,), lambda i: (0,)), pl.BlockSpec((block_rows, H1), lambda i: (i, 0)),
+                  pl.BlockSpec((block_rows, H0), lambda i: (i, 0)), act, act, whole(ww.act_in), whole(wt)],
         out_specs=act,
         interpret=interpret, name="langevin_backward_step", **kwargs,
     )
@@ -414,7 +443,7 @@ def _pallas_steps(key, hp, e_rows, c_rows, a_rows, w: MLPWeights, *, shape: tupl
         noise = jax.random.normal(k, shape, jnp.float32).reshape(R, d)
         noise_t = jnp.pad(noise.T, ((0, 0), (0, pad)))
         dz = forward(e_p, c_p, a_t, ww.act_in, ww.hidden_w[0], ww.hidden_b[0], ww.out)
-        a_t = backward(jnp.concatenate([hp, eta[None]]), dz, e_p, a_t, noise_t, ww.act_in, ww.hidden_w[0])
+        a_t = backward(jnp.concatenate([hp, eta[None]]), dz, e_p, a_t, noise_t, ww.act_in, wt)
         return a_t, None
 
     xs = (jnp.asarray(sgld.step_sizes(cfg)), jax.random.split(key, cfg.num_steps))
@@ -440,6 +469,8 @@ def langevin_mlp(
     num_stages: int = 1,
     chunk: int = 0,
     stream: bool = False,
+    block_cols: int = 0,
+    block_k: int = 0,
     interpret: bool = False,
 ) -> jax.Array:
     """K Langevin steps on the energy c * Q(e, a) of the ReLU-MLP critic.
@@ -508,8 +539,8 @@ def langevin_mlp(
         hp = jnp.stack([jnp.asarray(x, jnp.float32) for x in (eps, sigma, delta)])
         out = _pallas_steps(
             key, hp, e_rows, c_rows, jax.lax.stop_gradient(actions).reshape(R, d), w, shape=actions.shape, cfg=cfg,
-            precision=precision, block_rows=block_rows, num_warps=num_warps, num_stages=num_stages, chunk=chunk,
-            interpret=interpret,
+            precision=precision, block_rows=block_rows, block_cols=block_cols, block_k=block_k, chunk=chunk,
+            num_warps=num_warps, num_stages=num_stages, interpret=interpret,
         )
         return jax.lax.stop_gradient(out.reshape(B, N, n, d))
     keys = jax.random.split(key, cfg.num_steps)
