@@ -24,12 +24,13 @@ import itertools
 import json
 import os
 import statistics
+import tempfile
 import time
 from pathlib import Path
 
 import tyro
 
-from experiments.bench_update import variant_config
+from experiments.bench_update import summarize_trace, variant_config
 from mafis_jax.results import write_results
 
 
@@ -55,6 +56,10 @@ class TuneArgs:
     budget_s: float = 240.0
     """Skip the remaining tilings past this many seconds."""
     hlo_dir: Path | None = None
+    profile: tuple[str, ...] = ()
+    """Variants to trace (3 calls, jax.profiler): device time per kernel in the JSON."""
+    variants: tuple[str, ...] = ()
+    """Time only these named variants (``experiments.bench_update.variant_config`` names)."""
     out: Path | None = None
 
 
@@ -101,11 +106,21 @@ def main(argv=None) -> int:
             times.append((time.perf_counter() - ts) * 1e3)
         row["ms"] = statistics.median(times)
         row["all_ms"] = [round(x, 3) for x in times]
+        if name in args.profile:
+            with tempfile.TemporaryDirectory() as tmp:
+                with jax.profiler.trace(tmp, create_perfetto_trace=True):
+                    for _ in range(3):
+                        compiled(key, a0).block_until_ready()
+                traces = sorted(Path(tmp).rglob("*.json.gz"))
+                if traces:
+                    row["profile_3_calls"] = summarize_trace(str(traces[-1]), top=12)
         return row, samples
 
     refs = {}
     names = [(f"xla_{p}", {"implementation": "xla", "precision": p}) for p in args.xla_precisions]
-    if not args.only_xla:
+    if args.variants:
+        names = [(v, variant_config(v)) for v in args.variants]
+    elif not args.only_xla:
         for br, nw, ns, bk, cols in itertools.product(args.block_rows, args.num_warps, args.num_stages, args.block_k,
                                                       args.cols):
             bn, bc = (int(x) for x in cols.split(":"))
