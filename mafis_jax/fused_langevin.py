@@ -316,17 +316,25 @@ def _pallas_langevin(hp, e_rows, c_rows, a_rows, noise, w: MLPWeights, *, cfg: S
 
 
 # ---- Pallas, one pair of GEMM kernels per step ---------------------------------------------
+#
+# The actions travel as (rows, D) tiles, D = the action dim padded to 16 with zero columns (a
+# tensor-core operand's smallest width), so that the two action-sized products run as small
+# dots: z_1 = e + a W_a (K = D) and g = dh W_a^T (N = D). The padding columns stay zero: their
+# W_a rows and noise are zero, so their gradient and step are zero.
 
 
-def _first_layer(e, a_ref, wa_ref, d: int, cols):
-    """z_1 = e + a W_a on a block: e f32|bf16[BM, C] (columns ``cols``), a_ref (d, BM), wa_ref (d, H0)."""
-    z = e.astype(jnp.float32)
-    for j in range(d):
-        z = z + a_ref[j, :][:, None] * wa_ref[j, cols][None, :]
-    return z
+def _small_precision(precision: Precision):
+    """The action-sized products: exact fp32 for "float32", TF32 otherwise (finer than bf16)."""
+    return jax.lax.Precision.HIGHEST if precision == "float32" else jax.lax.Precision.HIGH
 
 
-def _forward_kernel(e_ref, c_ref, a_ref, wa_ref, w_ref, b_ref, wo_ref, dz_ref, *, d: int, block_k: int,
+def _first_layer(e_ref, a, wa_ref, cols, precision: Precision):
+    """z_1 = e + a W_a on one block: e_ref (BM, H0) at columns ``cols``, a f32[BM, D], wa_ref (D, H0)."""
+    return e_ref[:, cols].astype(jnp.float32) + jnp.dot(
+        a, wa_ref[:, cols], precision=_small_precision(precision), preferred_element_type=jnp.float32)
+
+
+def _forward_kernel(e_ref, c_ref, a_ref, wa_ref, w_ref, b_ref, wo_ref, dz_ref, *, block_k: int,
                     precision: Precision):
     """dz = 1[h W + b > 0] * (c w_out) on one (row block, column block), h = relu(e + a W_a).
 
@@ -336,10 +344,11 @@ def _forward_kernel(e_ref, c_ref, a_ref, wa_ref, w_ref, b_ref, wo_ref, dz_ref, *
     from jax.experimental import pallas as pl
 
     dt, prec = _matmul_dtype(precision), _lax_precision(precision)
+    a = a_ref[...]
 
     def body(k, acc):
         cols = pl.ds(k * block_k, block_k)
-        h = jnp.maximum(_first_layer(e_ref[:, cols], a_ref, wa_ref, d, cols), 0.0).astype(dt)
+        h = jnp.maximum(_first_layer(e_ref, a, wa_ref, cols, precision), 0.0).astype(dt)
         return acc + jnp.dot(h, w_ref[cols, :], precision=prec, preferred_element_type=jnp.float32)
 
     acc = jnp.zeros(dz_ref.shape, jnp.float32)
@@ -347,20 +356,21 @@ def _forward_kernel(e_ref, c_ref, a_ref, wa_ref, w_ref, b_ref, wo_ref, dz_ref, *
     dz_ref[...] = jnp.where(z > 0, c_ref[...][:, None] * wo_ref[...][None, :], 0.0).astype(dz_ref.dtype)
 
 
-def _backward_step_kernel(hp_ref, dz_ref, e_ref, a_ref, noise_ref, wa_ref, wt_ref, out_ref, *, cfg: SGLDConfig,
-                          d: int, chunk: int, block_k: int, precision: Precision):
+def _backward_step_kernel(hp_ref, dz_ref, e_ref, a_ref, noise_ref, wa_ref, wat_ref, wt_ref, out_ref, *,
+                          cfg: SGLDConfig, chunk: int, block_k: int, precision: Precision):
     """g = (1[z_1 > 0] * (dz W^T)) W_a^T, then one Langevin step of the block's actions.
 
-    ``wt_ref`` holds W^T (H1, H0). The first layer's columns go in blocks of ``chunk``: each
-    block's dh = dz W^T[:, block] (over H1 in blocks of ``block_k``) is masked and reduced
-    against W_a[:, block] at once, so only a (BM, chunk) accumulator is live.
+    ``wt_ref`` holds W^T (H1, H0), ``wat_ref`` W_a^T (H0, D). The first layer's columns go in
+    blocks of ``chunk``: each block's dh = dz W^T[:, block] (over H1 in blocks of ``block_k``) is
+    masked and multiplied onto W_a^T[block] at once, so only a (BM, chunk) accumulator is live.
     """
     from jax.experimental import pallas as pl
 
-    prec = _lax_precision(precision)
+    prec, small = _lax_precision(precision), _small_precision(precision)
     eps, sigma, delta, eta = hp_ref[0], hp_ref[1], hp_ref[2], hp_ref[3]
     H1, H0 = wt_ref.shape
-    g = [None] * d
+    a = a_ref[...]
+    g = jnp.zeros(a.shape, jnp.float32)
     for i in range(H0 // chunk):
         out_cols = pl.ds(i * chunk, chunk)
 
@@ -369,15 +379,12 @@ def _backward_step_kernel(hp_ref, dz_ref, e_ref, a_ref, noise_ref, wa_ref, wt_re
             return acc + jnp.dot(dz_ref[:, rows], wt_ref[rows, out_cols], precision=prec,
                                  preferred_element_type=jnp.float32)
 
-        dh = jax.lax.fori_loop(0, H1 // block_k, body, jnp.zeros((dz_ref.shape[0], chunk), jnp.float32))
-        dh = jnp.where(_first_layer(e_ref[:, out_cols], a_ref, wa_ref, d, out_cols) > 0, dh, 0.0)
-        for j in range(d):
-            part = jnp.sum(dh * wa_ref[j, out_cols][None, :], axis=-1)
-            g[j] = part if g[j] is None else g[j] + part
-    for j in range(d):
-        gj = jnp.clip(g[j], -cfg.grad_clip, cfg.grad_clip)
-        inc = jnp.clip(eta * (eps * gj + sigma * noise_ref[j, :]), -delta, delta)
-        out_ref[j, :] = jnp.clip(a_ref[j, :] + inc, -cfg.action_clip, cfg.action_clip)
+        dh = jax.lax.fori_loop(0, H1 // block_k, body, jnp.zeros((a.shape[0], chunk), jnp.float32))
+        dh = jnp.where(_first_layer(e_ref, a, wa_ref, out_cols, precision) > 0, dh, 0.0)
+        g = g + jnp.dot(dh, wat_ref[out_cols, :], precision=small, preferred_element_type=jnp.float32)
+    g = jnp.clip(g, -cfg.grad_clip, cfg.grad_clip)
+    inc = jnp.clip(eta * (eps * g + sigma * noise_ref[...]), -delta, delta)
+    out_ref[...] = jnp.clip(a + inc, -cfg.action_clip, cfg.action_clip)
 
 
 @functools.partial(
@@ -400,16 +407,18 @@ def _pallas_steps(key, hp, e_rows, c_rows, a_rows, w: MLPWeights, *, shape: tupl
 
     R, d = a_rows.shape
     H0, H1 = w.hidden_w[0].shape
+    D = max(16, _next_pow2(d))
     block_cols, chunk = min(block_cols or H1, H1), min(chunk or H0, H0)
     bk_fwd, bk_bwd = min(block_k or H0, H0), min(block_k or H1, H1)
     R_pad = -(-R // block_rows) * block_rows
-    pad = R_pad - R
+    pad = ((0, R_pad - R), (0, D - d))
     dt = _matmul_dtype(precision)
     ww = w.cast(dt)
     wt = ww.hidden_w[0].T
-    e_p = jnp.pad(e_rows, ((0, pad), (0, 0))).astype(dt)  # read by both kernels at every step
-    c_p = jnp.pad(c_rows, (0, pad))
-    a_t = jnp.pad(a_rows.T, ((0, 0), (0, pad)))  # (d, rows): each action coordinate a contiguous row
+    wa = jnp.pad(w.act_in, ((0, D - d), (0, 0)))  # f32[D, H0]
+    e_p = jnp.pad(e_rows, pad[:1] + ((0, 0),)).astype(dt)  # read by both kernels at every step
+    c_p = jnp.pad(c_rows, pad[:1])
+    a_p = jnp.pad(a_rows, pad)
     kwargs = {}
     if not interpret:
         from jax.experimental.pallas import triton as plgpu
@@ -417,38 +426,37 @@ def _pallas_steps(key, hp, e_rows, c_rows, a_rows, w: MLPWeights, *, shape: tupl
         kwargs["compiler_params"] = plgpu.CompilerParams(num_warps=num_warps, num_stages=num_stages)
     whole = lambda x: pl.BlockSpec(x.shape, lambda *_, _n=x.ndim: (0,) * _n)
     forward = pl.pallas_call(
-        functools.partial(_forward_kernel, d=d, block_k=bk_fwd, precision=precision),
+        functools.partial(_forward_kernel, block_k=bk_fwd, precision=precision),
         out_shape=jax.ShapeDtypeStruct((R_pad, H1), dt),
         grid=(R_pad // block_rows, H1 // block_cols),
         in_specs=[pl.BlockSpec((block_rows, H0), lambda i, j: (i, 0)), pl.BlockSpec((block_rows,), lambda i, j: (i,)),
-                  pl.BlockSpec((d, block_rows), lambda i, j: (0, i)), whole(ww.act_in),
+                  pl.BlockSpec((block_rows, D), lambda i, j: (i, 0)), whole(wa),
                   pl.BlockSpec((H0, block_cols), lambda i, j: (0, j)), pl.BlockSpec((block_cols,), lambda i, j: (j,)),
                   pl.BlockSpec((block_cols,), lambda i, j: (j,))],
         out_specs=pl.BlockSpec((block_rows, block_cols), lambda i, j: (i, j)),
         interpret=interpret, name="langevin_forward", **kwargs,
     )
-    act = pl.BlockSpec((d, block_rows), lambda i: (0, i))
+    act = pl.BlockSpec((block_rows, D), lambda i: (i, 0))
     backward = pl.pallas_call(
-        functools.partial(_backward_step_kernel, cfg=cfg, d=d, chunk=chunk, block_k=bk_bwd, precision=precision),
-        out_shape=jax.ShapeDtypeStruct((d, R_pad), jnp.float32),
+        functools.partial(_backward_step_kernel, cfg=cfg, chunk=chunk, block_k=bk_bwd, precision=precision),
+        out_shape=jax.ShapeDtypeStruct((R_pad, D), jnp.float32),
         grid=(R_pad // block_rows,),
         in_specs=[pl.BlockSpec((4,), lambda i: (0,)), pl.BlockSpec((block_rows, H1), lambda i: (i, 0)),
-                  pl.BlockSpec((block_rows, H0), lambda i: (i, 0)), act, act, whole(ww.act_in), whole(wt)],
+                  pl.BlockSpec((block_rows, H0), lambda i: (i, 0)), act, act, whole(wa), whole(wa.T), whole(wt)],
         out_specs=act,
         interpret=interpret, name="langevin_backward_step", **kwargs,
     )
 
-    def body(a_t, xs):
+    def body(a_p, xs):
         eta, k = xs
-        noise = jax.random.normal(k, shape, jnp.float32).reshape(R, d)
-        noise_t = jnp.pad(noise.T, ((0, 0), (0, pad)))
-        dz = forward(e_p, c_p, a_t, ww.act_in, ww.hidden_w[0], ww.hidden_b[0], ww.out)
-        a_t = backward(jnp.concatenate([hp, eta[None]]), dz, e_p, a_t, noise_t, ww.act_in, wt)
-        return a_t, None
+        noise = jnp.pad(jax.random.normal(k, shape, jnp.float32).reshape(R, d), pad)
+        dz = forward(e_p, c_p, a_p, wa, ww.hidden_w[0], ww.hidden_b[0], ww.out)
+        a_p = backward(jnp.concatenate([hp, eta[None]]), dz, e_p, a_p, noise, wa, wa.T, wt)
+        return a_p, None
 
     xs = (jnp.asarray(sgld.step_sizes(cfg)), jax.random.split(key, cfg.num_steps))
-    a_t, _ = jax.lax.scan(body, a_t, xs)
-    return a_t[:, :R].T
+    a_p, _ = jax.lax.scan(body, a_p, xs)
+    return a_p[:R, :d]
 
 
 def langevin_mlp(
