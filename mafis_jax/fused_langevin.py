@@ -7,11 +7,17 @@ to its action input only: Q itself and the parameter gradients are never formed)
 runs the K steps either
 
 * ``"xla"``: as :func:`mafis_jax.sgld.langevin` with this gradient (a ``lax.scan``; XLA
-  writes the (rows, H) activations to memory at every step), or
+  writes the (rows, H) activations to memory at every step),
 * ``"pallas"``: as one Pallas (Triton) kernel per block of rows that keeps the
   activations on chip for all K steps: per update it reads each row's observation
-  embedding, weight and noise once and writes the final actions once. The update is
-  bound by memory traffic otherwise (see experiments/bench_update.py).
+  embedding, weight and noise once and writes the final actions once, or
+* ``"pallas_steps"`` (2-layer critic): as a ``lax.scan`` of two Pallas GEMM kernels per
+  step, the elementwise work fused into the products' prologues and epilogues: a forward
+  kernel writes dz = 1[z_2 > 0] c w_out, a backward kernel reads it and writes the stepped
+  actions, so one step moves four (rows, H) bf16 arrays (e twice, dz twice) instead of about ten.
+
+The update is bound by this memory traffic (see experiments/bench_update.py and
+experiments/tune_sampler.py).
 
 Both follow the same step as :func:`mafis_jax.sgld.langevin`, with the same noise
 stream (``split(key, K)``, one ``normal`` per step), so for one key they agree to
@@ -195,13 +201,15 @@ def resolve_precision(precision: str) -> Precision:
 
 
 def resolve_implementation(implementation: str) -> str:
-    """"auto" -> "xla" (the K steps as a ``lax.scan``); "pallas" only when asked for.
+    """"auto" -> "xla" (the K steps as a ``lax.scan``); the Pallas ones only when asked for.
 
     Measured side by side at the Ant paper shapes: on one H100 (experiments/results/
-    bench_update.json) the lax.scan in bfloat16 took 16.4 ms per update and the best Pallas
-    kernel 25.6 ms; on one H200 (bench_update_h200.json) the lax.scan with bf16 products took
-    11.7 ms and the best streaming fused-top-layer kernel 25.8 ms. The kernel checks its own
-    width requirement (``pallas_supported``).
+    bench_update.json) the lax.scan in bfloat16 took 16.4 ms per update and the best fused
+    kernel ("pallas") 25.6 ms; on one H200 (bench_update_h200.json) the lax.scan with bf16
+    products took 11.7 ms and the best streaming fused-top-layer kernel 25.8 ms. "pallas_steps"
+    is faster than the lax.scan on one H100 (bench_update_h100_pallas_steps.json: 12.5 against
+    14.2 ms with its best tiling) but has not been timed in the online loop or on an H200, so it
+    is not the default yet. The kernels check their own width requirement (``pallas_supported``).
     """
     if implementation not in SGLD_IMPLEMENTATIONS:
         raise ValueError(f"SGLD implementation must be {'|'.join(SGLD_IMPLEMENTATIONS)}, got {implementation!r}")
@@ -491,15 +499,19 @@ def langevin_mlp(
         actions: f32[B, N, n, d] starting points (N samples per (state, agent)).
         cfg: the sampler's configuration (K, schedule, clips).
         eps, sigma, delta: override ``cfg``'s values (traced f32[] leaves for sweeps).
-        implementation: "xla" (lax.scan) or "pallas" (one fused kernel; "auto" picks).
+        implementation: "xla" (lax.scan), "pallas" (one fused kernel) or "pallas_steps" (two
+            GEMM kernels per step); "auto" picks (:func:`resolve_implementation`).
         precision: matmul precision of the gradient ("float32", "tf32", "bfloat16", "bfloat16_out").
         block_rows, num_warps, num_stages: Pallas tiling (rows per program) and Triton options.
         chunk: Pallas, 2-layer critic: fuse the top layer's forward and backward by blocks of
-            this many columns (0: whole-layer matmuls).
+            this many columns (0: whole-layer matmuls). pallas_steps: the backward kernel's
+            output column block (0: whole layer).
         stream: Pallas, with ``chunk``: read each column block of the top layer's W from global
             memory (L2) at every step. Otherwise Triton hoists every block out of the K loop
             into shared memory, and with the layouts of both products that asks for more than
             an H100 block's 227 KB at 256 columns.
+        block_cols, block_k: pallas_steps: the forward kernel's output column block and both
+            kernels' contraction block (0: the whole width).
         interpret: run the Pallas kernel in interpreter mode (CPU tests).
     Returns:
         f32[B, N, n, d] samples; no gradient flows through them.
