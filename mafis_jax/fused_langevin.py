@@ -249,12 +249,7 @@ def _kernel(hp_ref, e_ref, c_ref, a_ref, noise_ref, eta_ref, wa_ref, *refs, cfg:
             bs = [r[...] for r in b_refs]
             g = _grad_columns(list(cols), e, c, rows, ws, bs, wo_ref[...], precision)
         eta = eta_ref[k]
-        new = []
-        for j in range(d):
-            gj = jnp.clip(g[j], -cfg.grad_clip, cfg.grad_clip)
-            inc = jnp.clip(eta * (eps * gj + sigma * noise_ref[k, j, :]), -delta, delta)
-            new.append(jnp.clip(cols[j] + inc, -cfg.action_clip, cfg.action_clip))
-        return tuple(new)
+        return tuple(sgld.step(cols[j], g[j], noise_ref[k, j, :], eta, eps, sigma, delta, cfg) for j in range(d))
 
     cols = jax.lax.fori_loop(0, cfg.num_steps, body, tuple(a_ref[j, :] for j in range(d)))
     for j in range(d):
@@ -390,9 +385,7 @@ def _backward_step_kernel(hp_ref, dz_ref, e_ref, a_ref, noise_ref, wa_ref, wat_r
         dh = jax.lax.fori_loop(0, H1 // block_k, body, jnp.zeros((a.shape[0], chunk), jnp.float32))
         dh = jnp.where(_first_layer(e_ref, a, wa_ref, out_cols, precision) > 0, dh, 0.0)
         g = g + jnp.dot(dh, wat_ref[out_cols, :], precision=small, preferred_element_type=jnp.float32)
-    g = jnp.clip(g, -cfg.grad_clip, cfg.grad_clip)
-    inc = jnp.clip(eta * (eps * g + sigma * noise_ref[...]), -delta, delta)
-    out_ref[...] = jnp.clip(a + inc, -cfg.action_clip, cfg.action_clip)
+    out_ref[...] = sgld.step(a, g, noise_ref[...], eta, eps, sigma, delta, cfg)
 
 
 @functools.partial(

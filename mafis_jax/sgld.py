@@ -24,7 +24,7 @@ import numpy as np
 
 from mafis_jax.config import SGLDConfig
 
-__all__ = ["step_sizes", "init_actions", "langevin", "sample", "select_best"]
+__all__ = ["step_sizes", "init_actions", "step", "langevin", "sample", "select_best"]
 
 EnergyFn = Callable[[jax.Array], jax.Array]
 
@@ -52,6 +52,16 @@ def init_actions(key: jax.Array, shape: tuple[int, ...], cfg: SGLDConfig) -> jax
     else:
         a = jax.random.normal(key, shape, jnp.float32)
     return jnp.clip(a, -cfg.action_clip, cfg.action_clip)
+
+
+def step(a, grad, noise, eta, eps, sigma, delta, cfg: SGLDConfig):
+    """One Langevin step (module docstring) from the raw energy gradient ``grad`` (same shape as ``a``).
+
+    Elementwise jnp only, so the Pallas kernels of :mod:`mafis_jax.fused_langevin` run it as is.
+    """
+    g = jnp.clip(grad, -cfg.grad_clip, cfg.grad_clip)
+    inc = jnp.clip(eta * (eps * g + sigma * noise), -delta, delta)
+    return jnp.clip(a + inc, -cfg.action_clip, cfg.action_clip)
 
 
 def langevin(
@@ -93,10 +103,8 @@ def langevin(
 
     def body(a, xs):
         eta, k = xs
-        g = jnp.clip(grad_fn(a), -cfg.grad_clip, cfg.grad_clip)
-        noise = jax.random.normal(k, a.shape, a.dtype)
-        inc = jnp.clip(eta * (eps * g + sigma * noise), -delta, delta)
-        a = jnp.clip(a + inc, -cfg.action_clip, cfg.action_clip)
+        g = grad_fn(a)
+        a = step(a, g, jax.random.normal(k, a.shape, a.dtype), eta, eps, sigma, delta, cfg)
         return jax.lax.stop_gradient(a), None
 
     a, _ = jax.lax.scan(body, jax.lax.stop_gradient(actions), (etas, keys))
