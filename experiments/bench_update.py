@@ -94,6 +94,8 @@ def variant_config(name: str) -> dict:
             cfg[STEPS_FIELDS[tok[0]]] = int(tok[1:])
         return cfg
     raise ValueError(f"unknown sampler variant {name!r}; known: {', '.join(VARIANTS)}, pallas_steps_<tiling>")
+
+
 DISC_VARIANTS = {"unroll_1": 1, "unroll_full": 0}
 
 

@@ -19,7 +19,7 @@ runs the K steps either
 The update is bound by this memory traffic (see experiments/bench_update.py and
 experiments/tune_sampler.py).
 
-Both follow the same step as :func:`mafis_jax.sgld.langevin`, with the same noise
+All three follow the same step as :func:`mafis_jax.sgld.langevin`, with the same noise
 stream (``split(key, K)``, one ``normal`` per step), so for one key they agree to
 floating-point rounding.
 
