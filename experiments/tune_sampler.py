@@ -49,9 +49,9 @@ class TuneArgs:
     only_xla: bool = False
     block_rows: tuple[int, ...] = (128, 64)
     num_warps: tuple[int, ...] = (8, 4)
-    num_stages: tuple[int, ...] = (3, 2)
-    block_k: tuple[int, ...] = (64, 32)
-    cols: tuple[str, ...] = ("128:64", "256:128", "128:128")
+    num_stages: tuple[int, ...] = (3, 4)
+    block_k: tuple[int, ...] = (64, 128)
+    cols: tuple[str, ...] = ("256:128", "256:256", "128:64")
     """forward column block : backward column block pairs."""
     budget_s: float = 240.0
     """Skip the remaining tilings past this many seconds."""

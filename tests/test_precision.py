@@ -99,6 +99,23 @@ def test_pallas_kernel_vmaps_over_seeds():
     np.testing.assert_allclose(run("pallas_steps"), want, atol=2e-6)
 
 
+@pytest.mark.parametrize("precision", ["bfloat16", "float32"])
+def test_pallas_steps_lower_to_triton_for_cuda(precision):
+    """Without a GPU, JAX still lowers the kernels to Triton for CUDA: an op Triton cannot take
+    (a column slice of a register tile, say) fails here rather than on the GPU machine."""
+    nets, net, norm = _critic((32, 32))
+    e, c, a0 = _inputs(nets, net, norm, B=4, N=2)
+    w = nets.critic_mlp_weights(net)
+    cfg = SGLDConfig(num_steps=3)
+    f = lambda k, w_: fl.langevin_mlp(k, w_, e, c, a0, cfg, implementation="pallas_steps", precision=precision,
+                                      block_rows=16, block_k=16, block_cols=16, chunk=16, num_stages=2)
+    ws = jax.tree.map(lambda x: jnp.stack([x, x]), w)  # vmapped over two seeds, as the trainer runs it
+    for fn, args in ((f, (jax.random.key(0), w)), (jax.vmap(f), (jax.random.split(jax.random.key(0), 2), ws))):
+        text = jax.jit(fn).trace(*args).lower(lowering_platforms=("cuda",)).as_text()
+        assert text.count("__gpu$xla.gpu.triton") == 2
+        assert "langevin_forward" in text and "langevin_backward_step" in text
+
+
 def test_bad_inputs_are_named():
     nets, net, norm = _critic((16,))
     e, c, a0 = _inputs(nets, net, norm)
