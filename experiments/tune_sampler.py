@@ -2,7 +2,8 @@
 
 One call of :func:`mafis_jax.fused_langevin.langevin_mlp` at the Ant 2x4 paper shapes (2000
 states: 1000 expert + 1000 replay, N = 20 samples, 2 agents: 80,000 rows; K = 25 steps; critic
-256 x 256, action dim 4) per variant: the lax.scan ("xla") at each precision given, then the
+256 x 256, action dim 4) per variant: the lax.scan ("xla") at each precision given, also with
+the reduction onto the action as one (``xla_stacked_reduce``, names ending in ``_stacked``), then the
 ``pallas_steps`` tilings of a grid (rows per program x warps x pipelining stages x contraction
 block x forward column block x backward column block). A continuous update makes two such
 calls (the states and the next states), so an update's sampler time is about twice the figure
@@ -87,14 +88,18 @@ def main(argv=None) -> int:
               "xla_flags": os.environ.get("XLA_FLAGS", ""), "variants": {}}
 
     def time_variant(name: str, over: dict) -> dict:
+        over = dict(over)
+        stacked = over.pop("xla_stacked_reduce", False)
         sc = SGLDConfig(num_steps=args.num_steps, **over)
         f = jax.jit(lambda key, a: fl.langevin_mlp(
             key, w, embed, weight, a, sc, implementation=sc.implementation, precision=sc.precision,
             block_rows=sc.pallas_block_rows, num_warps=sc.pallas_num_warps, num_stages=sc.pallas_num_stages,
-            chunk=sc.pallas_chunk, block_cols=sc.pallas_block_cols, block_k=sc.pallas_block_k))
+            chunk=sc.pallas_chunk, block_cols=sc.pallas_block_cols, block_k=sc.pallas_block_k,
+            xla_stacked_reduce=stacked))
         tc = time.perf_counter()
         compiled = f.lower(key, a0).compile()
-        row = {"config": over, "compile_s": round(time.perf_counter() - tc, 2)}
+        row = {"config": {**over, **({"xla_stacked_reduce": True} if stacked else {})},
+               "compile_s": round(time.perf_counter() - tc, 2)}
         if args.hlo_dir is not None and sc.implementation == "xla":
             args.hlo_dir.mkdir(parents=True, exist_ok=True)
             (args.hlo_dir / f"{name}.hlo.txt").write_text(compiled.as_text())
@@ -118,8 +123,12 @@ def main(argv=None) -> int:
 
     refs = {}
     names = [(f"xla_{p}", {"implementation": "xla", "precision": p}) for p in args.xla_precisions]
-    if args.variants:
-        names = [(v, variant_config(v)) for v in args.variants]
+    names += [(f"xla_{p}_stacked", {"implementation": "xla", "precision": p, "xla_stacked_reduce": True})
+              for p in args.xla_precisions]
+    if args.variants:  # a name ending in "_stacked": that xla variant with the one-pass reduction
+        names = [(v, {**variant_config(v.removesuffix("_stacked")), **({"xla_stacked_reduce": True}
+                                                                          if v.endswith("_stacked") else {})})
+                 for v in args.variants]
     elif not args.only_xla:
         for br, nw, ns, bk, cols in itertools.product(args.block_rows, args.num_warps, args.num_stages, args.block_k,
                                                       args.cols):

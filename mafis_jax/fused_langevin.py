@@ -94,12 +94,14 @@ def _lax_precision(precision: Precision):
     }[precision]
 
 
-def _grad_columns(cols, e, c, act_in_rows, hidden_w, hidden_b, out, precision: Precision):
+def _grad_columns(cols, e, c, act_in_rows, hidden_w, hidden_b, out, precision: Precision, stacked: bool = False):
     """The energy gradient on columns: cols = d arrays f32[...]; returns d arrays f32[...].
 
     Written with elementwise ops, row reductions and 2-D-or-more ``jnp.dot`` only, so the
     same code runs under XLA and inside the Pallas (Triton) kernel. ``act_in_rows`` is the
-    list of W_a's d rows (f32[H0] each).
+    list of W_a's d rows (f32[H0] each). ``stacked`` (XLA only): the last layer's d reductions
+    as one reduction over a (..., d, H0) product, returned as one f32[..., d] array; XLA fuses
+    the d separate ones into two passes over the (rows, H0) gradient (see experiments/README).
     """
     dt = _matmul_dtype(precision)
     rt = _result_dtype(precision)
@@ -123,6 +125,8 @@ def _grad_columns(cols, e, c, act_in_rows, hidden_w, hidden_b, out, precision: P
     for i in range(len(hidden_w) - 1, -1, -1):
         dh = jnp.dot(dz.astype(dt), hidden_w[i].T, precision=prec, preferred_element_type=rt)
         dz = jnp.where(first_layer() > 0 if i == 0 else masks[i - 1], dh.astype(jnp.float32), 0.0)
+    if stacked:
+        return jnp.sum(dz[..., None, :] * jnp.stack(act_in_rows), axis=-1)
     return [jnp.sum(dz * w_j, axis=-1) for w_j in act_in_rows]
 
 
@@ -480,6 +484,7 @@ def langevin_mlp(
     stream: bool = False,
     block_cols: int = 0,
     block_k: int = 0,
+    xla_stacked_reduce: bool = False,
     interpret: bool = False,
 ) -> jax.Array:
     """K Langevin steps on the energy c * Q(e, a) of the ReLU-MLP critic.
@@ -505,6 +510,8 @@ def langevin_mlp(
             an H100 block's 227 KB at 256 columns.
         block_cols, block_k: pallas_steps: the forward kernel's output column block and both
             kernels' contraction block (0: the whole width).
+        xla_stacked_reduce: xla, 2-or-more-layer critic: the last reduction onto the action as
+            one (``_grad_columns``'s ``stacked``), a candidate timed by experiments/tune_sampler.py.
         interpret: run the Pallas kernel in interpreter mode (CPU tests).
     Returns:
         f32[B, N, n, d] samples; no gradient flows through them.
@@ -534,9 +541,12 @@ def langevin_mlp(
         ww = w.cast(_matmul_dtype(precision))
         rows = [w.act_in[j] for j in range(d)]
 
+        stacked = xla_stacked_reduce and bool(w.hidden_w)
+
         def grad_fn(a):
             cols = [a[..., j] for j in range(d)]
-            return jnp.stack(_grad_columns(cols, e_s, c_s, rows, ww.hidden_w, ww.hidden_b, w.out, precision), -1)
+            g = _grad_columns(cols, e_s, c_s, rows, ww.hidden_w, ww.hidden_b, w.out, precision, stacked=stacked)
+            return g if stacked else jnp.stack(g, -1)
 
         return sgld.langevin(key, None, actions, cfg, eps=eps, sigma=sigma, delta=delta, grad_fn=grad_fn)
     if not pallas_supported(widths):

@@ -68,6 +68,8 @@ def test_fused_langevin_matches_generic_sampler(hidden, block_rows):
     xla = fl.langevin_mlp(key, w, e, c, a0, cfg, implementation="xla", **kw)
     pal = fl.langevin_mlp(key, w, e, c, a0, cfg, implementation="pallas", interpret=True, block_rows=block_rows, **kw)
     np.testing.assert_allclose(xla, want, atol=2e-6)
+    stacked = fl.langevin_mlp(key, w, e, c, a0, cfg, implementation="xla", xla_stacked_reduce=True, **kw)
+    np.testing.assert_allclose(stacked, want, atol=2e-6)
     np.testing.assert_allclose(pal, want, atol=2e-6)
     if len(hidden) == 2:  # the fused-top-layer kernel (column blocks of 16)
         for stream in (False, True):  # W's blocks held on chip, or re-read at every step

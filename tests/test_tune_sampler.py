@@ -26,7 +26,7 @@ def test_tune_sampler_smoke(tmp_path):
 
     out, hlo = tmp_path / "tune.json", tmp_path / "hlo"
     argv = ["--states", "4", "--num-samples", "2", "--hidden", "32", "--num-steps", "2", "--repeats", "2",
-            "--variants", "xla_bf16out", "xla_fp32", "pallas_steps_b16_w4_s2_k16_n32_c16",
+            "--variants", "xla_bf16out", "xla_fp32", "xla_fp32_stacked", "pallas_steps_b16_w4_s2_k16_n32_c16",
             "--out", str(out), "--hlo-dir", str(hlo)]
     assert tune_sampler.main(argv) == 0
     report = json.loads(out.read_text())
@@ -34,5 +34,7 @@ def test_tune_sampler_smoke(tmp_path):
     assert report["shapes"]["rows"] == 4 * 2 * 2 and report["provenance"]["backend"] == "cpu"
     assert rows["xla_bf16out"]["ms"] > 0 and rows["xla_fp32"]["max_abs_diff"]["xla_bf16out"] >= 0
     assert "interpret" in rows["pallas_steps_b16_w4_s2_k16_n32_c16"]["error"]  # Pallas needs a GPU here
-    assert report["best"] in ("xla_bf16out", "xla_fp32")
+    assert rows["xla_fp32_stacked"]["max_abs_diff"]["xla_fp32"] < 1e-5  # the same sums, in another order
+    assert rows["xla_fp32_stacked"]["config"]["xla_stacked_reduce"] is True
+    assert report["best"] in ("xla_bf16out", "xla_fp32", "xla_fp32_stacked")
     assert (hlo / "xla_bf16out.hlo.txt").read_text().startswith("HloModule")
