@@ -88,14 +88,10 @@ def main(argv=None) -> int:
               "xla_flags": os.environ.get("XLA_FLAGS", ""), "variants": {}}
 
     def time_variant(name: str, over: dict) -> dict:
-        over = dict(over)
-        stacked = over.pop("xla_stacked_reduce", False)
+        stacked = name.endswith("_stacked")  # the xla variant with the one-pass reduction
         sc = SGLDConfig(num_steps=args.num_steps, **over)
         f = jax.jit(lambda key, a: fl.langevin_mlp(
-            key, w, embed, weight, a, sc, implementation=sc.implementation, precision=sc.precision,
-            block_rows=sc.pallas_block_rows, num_warps=sc.pallas_num_warps, num_stages=sc.pallas_num_stages,
-            chunk=sc.pallas_chunk, block_cols=sc.pallas_block_cols, block_k=sc.pallas_block_k,
-            xla_stacked_reduce=stacked))
+            key, w, embed, weight, a, sc, **fl.kernel_options(sc), xla_stacked_reduce=stacked))
         tc = time.perf_counter()
         compiled = f.lower(key, a0).compile()
         row = {"config": {**over, **({"xla_stacked_reduce": True} if stacked else {})},
@@ -122,13 +118,10 @@ def main(argv=None) -> int:
         return row, samples
 
     refs = {}
-    names = [(f"xla_{p}", {"implementation": "xla", "precision": p}) for p in args.xla_precisions]
-    names += [(f"xla_{p}_stacked", {"implementation": "xla", "precision": p, "xla_stacked_reduce": True})
-              for p in args.xla_precisions]
-    if args.variants:  # a name ending in "_stacked": that xla variant with the one-pass reduction
-        names = [(v, {**variant_config(v.removesuffix("_stacked")), **({"xla_stacked_reduce": True}
-                                                                          if v.endswith("_stacked") else {})})
-                 for v in args.variants]
+    names = [(f"xla_{p}{suffix}", {"implementation": "xla", "precision": p})
+             for p in args.xla_precisions for suffix in ("", "_stacked")]
+    if args.variants:
+        names = [(v, variant_config(v.removesuffix("_stacked"))) for v in args.variants]
     elif not args.only_xla:
         for br, nw, ns, bk, cols in itertools.product(args.block_rows, args.num_warps, args.num_stages, args.block_k,
                                                       args.cols):

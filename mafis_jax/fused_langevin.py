@@ -53,7 +53,8 @@ from mafis_jax import sgld
 from mafis_jax.config import SGLD_IMPLEMENTATIONS, SGLD_PRECISIONS, SGLDConfig
 
 __all__ = [
-    "MLPWeights", "energy_grad", "langevin_mlp", "pallas_supported", "resolve_implementation", "resolve_precision",
+    "MLPWeights", "energy_grad", "kernel_options", "langevin_mlp", "pallas_supported", "resolve_implementation",
+    "resolve_precision",
 ]
 
 Precision = Literal["float32", "tf32", "bfloat16", "bfloat16_out"]
@@ -404,7 +405,7 @@ def _pallas_steps(key, hp, e_rows, c_rows, a_rows, w: MLPWeights, *, shape: tupl
 
     Rows layout: e_rows f32[R, H0], c_rows f32[R], a_rows f32[R, d] -> f32[R, d]; ``shape`` is the
     actions' shape (B, N, n, d), from which each step's noise is drawn as :func:`sgld.langevin`
-    draws it; hp = (eps, sigma, delta). Tiling: ``block_rows`` rows per program; the forward
+    draws it; hp = (eps, sigma, delta, _), its last slot replaced by each step's eta. Tiling: ``block_rows`` rows per program; the forward
     kernel's output columns in blocks of ``block_cols``; the backward kernel's in blocks of
     ``chunk``; both products' contraction in blocks of ``block_k`` (each capped at its width).
     """
@@ -421,6 +422,7 @@ def _pallas_steps(key, hp, e_rows, c_rows, a_rows, w: MLPWeights, *, shape: tupl
     ww = w.cast(dt)
     wt = ww.hidden_w[0].T
     wa = jnp.pad(w.act_in, ((0, D - d), (0, 0)))  # f32[D, H0]
+    wat = wa.T
     e_p = jnp.pad(e_rows, pad[:1] + ((0, 0),)).astype(dt)  # read by both kernels at every step
     c_p = jnp.pad(c_rows, pad[:1])
     a_p = jnp.pad(a_rows, pad)
@@ -447,7 +449,7 @@ def _pallas_steps(key, hp, e_rows, c_rows, a_rows, w: MLPWeights, *, shape: tupl
         out_shape=jax.ShapeDtypeStruct((R_pad, D), jnp.float32),
         grid=(R_pad // block_rows,),
         in_specs=[pl.BlockSpec((4,), lambda i: (0,)), pl.BlockSpec((block_rows, H1), lambda i: (i, 0)),
-                  pl.BlockSpec((block_rows, H0), lambda i: (i, 0)), act, act, whole(wa), whole(wa.T), whole(wt)],
+                  pl.BlockSpec((block_rows, H0), lambda i: (i, 0)), act, act, whole(wa), whole(wat), whole(wt)],
         out_specs=act,
         interpret=interpret, name="langevin_backward_step", **kwargs,
     )
@@ -456,12 +458,19 @@ def _pallas_steps(key, hp, e_rows, c_rows, a_rows, w: MLPWeights, *, shape: tupl
         eta, k = xs
         noise = jnp.pad(jax.random.normal(k, shape, jnp.float32).reshape(R, d), pad)
         dz = forward(e_p, c_p, a_p, wa, ww.hidden_w[0], ww.hidden_b[0], ww.out)
-        a_p = backward(jnp.concatenate([hp, eta[None]]), dz, e_p, a_p, noise, wa, wa.T, wt)
+        a_p = backward(hp.at[3].set(eta), dz, e_p, a_p, noise, wa, wat, wt)
         return a_p, None
 
     xs = (jnp.asarray(sgld.step_sizes(cfg)), jax.random.split(key, cfg.num_steps))
     a_p, _ = jax.lax.scan(body, a_p, xs)
     return a_p[:R, :d]
+
+
+def kernel_options(s: SGLDConfig) -> dict:
+    """The :func:`langevin_mlp` keyword arguments that ``s`` sets (implementation, precision, tiling)."""
+    return dict(implementation=s.implementation, precision=s.precision, block_rows=s.pallas_block_rows,
+                num_warps=s.pallas_num_warps, num_stages=s.pallas_num_stages, chunk=s.pallas_chunk,
+                stream=s.pallas_stream, block_cols=s.pallas_block_cols, block_k=s.pallas_block_k)
 
 
 def langevin_mlp(
@@ -553,28 +562,27 @@ def langevin_mlp(
         raise ValueError(f"langevin_mlp: the Pallas kernel needs power-of-two widths >= 16, got {widths}")
     if precision == "bfloat16_out":  # the kernels' products stay on chip; what leaves it is bf16 anyway
         precision = "bfloat16"
-    if implementation == "pallas_steps":
-        if len(w.hidden_w) != 1:
-            raise ValueError(f"langevin_mlp: implementation 'pallas_steps' needs a 2-layer critic, got widths {widths}")
-        R = B * N * n
-        e_rows = jnp.broadcast_to(embed[:, None], (B, N, n, embed.shape[-1])).reshape(R, -1)
-        c_rows = jnp.broadcast_to(weight[:, None], (B, N, n)).reshape(R)
-        hp = jnp.stack([jnp.asarray(x, jnp.float32) for x in (eps, sigma, delta)])
-        out = _pallas_steps(
-            key, hp, e_rows, c_rows, jax.lax.stop_gradient(actions).reshape(R, d), w, shape=actions.shape, cfg=cfg,
-            precision=precision, block_rows=block_rows, block_cols=block_cols, block_k=block_k, chunk=chunk,
-            num_warps=num_warps, num_stages=num_stages, interpret=interpret,
-        )
-        return jax.lax.stop_gradient(out.reshape(B, N, n, d))
-    keys = jax.random.split(key, cfg.num_steps)
-    noise = jax.vmap(lambda k: jax.random.normal(k, actions.shape, jnp.float32))(keys)  # [K, B, N, n, d]
+    if implementation == "pallas_steps" and len(w.hidden_w) != 1:
+        raise ValueError(f"langevin_mlp: implementation 'pallas_steps' needs a 2-layer critic, got widths {widths}")
+    # The kernels' rows layout: one row per (state, sample, agent).
     R = B * N * n
     e_rows = jnp.broadcast_to(embed[:, None], (B, N, n, embed.shape[-1])).reshape(R, -1)
     c_rows = jnp.broadcast_to(weight[:, None], (B, N, n)).reshape(R)
+    a_rows = jax.lax.stop_gradient(actions).reshape(R, d)
+    # hp[3]: 0 for the fused kernel (see _kernel); pallas_steps puts each step's eta there.
     hp = jnp.stack([jnp.asarray(x, jnp.float32) for x in (eps, sigma, delta, 0.0)])
-    out = _pallas_langevin(
-        hp, e_rows, c_rows, jax.lax.stop_gradient(actions).reshape(R, d), noise.reshape(cfg.num_steps, R, d), w,
-        cfg=cfg, precision=precision, block_rows=block_rows, num_warps=num_warps, num_stages=num_stages,
-        interpret=interpret, chunk=chunk, stream=stream,
-    )
+    if implementation == "pallas_steps":
+        out = _pallas_steps(
+            key, hp, e_rows, c_rows, a_rows, w, shape=actions.shape, cfg=cfg, precision=precision,
+            block_rows=block_rows, block_cols=block_cols, block_k=block_k, chunk=chunk, num_warps=num_warps,
+            num_stages=num_stages, interpret=interpret,
+        )
+    else:
+        keys = jax.random.split(key, cfg.num_steps)
+        noise = jax.vmap(lambda k: jax.random.normal(k, actions.shape, jnp.float32))(keys)  # [K, B, N, n, d]
+        out = _pallas_langevin(
+            hp, e_rows, c_rows, a_rows, noise.reshape(cfg.num_steps, R, d), w, cfg=cfg, precision=precision,
+            block_rows=block_rows, num_warps=num_warps, num_stages=num_stages, interpret=interpret, chunk=chunk,
+            stream=stream,
+        )
     return jax.lax.stop_gradient(out.reshape(B, N, n, d))

@@ -111,9 +111,7 @@ def sample_continuous(
     over = {} if hp is None else {"eps": hp.sgld_eps, "sigma": hp.sgld_sigma, "delta": hp.sgld_delta}
     a = fused_langevin.langevin_mlp(
         key_run, nets.critic_mlp_weights(net_q), e.reshape(-1, n, e.shape[-1]), c, a0, s,
-        implementation=s.implementation, precision=s.precision, block_rows=s.pallas_block_rows,
-        num_warps=s.pallas_num_warps, num_stages=s.pallas_num_stages, chunk=s.pallas_chunk, stream=s.pallas_stream,
-        block_cols=s.pallas_block_cols, block_k=s.pallas_block_k, **over,
+        **fused_langevin.kernel_options(s), **over,
     )
     return a.reshape(*lead, s.num_samples, n, d), e
 
