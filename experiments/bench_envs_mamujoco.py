@@ -118,6 +118,10 @@ VARIANTS = {
     "fixed_iterations": dict(fixed_iterations=True),
     # both: half the substeps and no solver-loop read-backs
     "fixed_iterations_full_step": dict(fixed_iterations=True, integrator="euler", substeps_per_frame=1),
+    # every loop of a step traced in line (same physics as fixed_iterations)
+    "unrolled": dict(unroll=True),
+    # the same at the XML's timestep: half the copies, so half the compile time
+    "unrolled_full_step": dict(unroll=True, integrator="euler", substeps_per_frame=1),
 }
 
 

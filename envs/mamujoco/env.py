@@ -184,6 +184,7 @@ class MaMuJoCoEnv(Environment):
         self.dt = float(base.opt.timestep * spec.frame_skip)
         self.num_substeps = spec.frame_skip * prof.substeps_per_frame
         self._fixed_iterations = prof.fixed_iterations
+        self._unroll = prof.unroll
         self._main_body = (
             None
             if spec.main_body is None
@@ -334,7 +335,7 @@ class MaMuJoCoEnv(Environment):
         actions = self.sanitize_actions(actions)
         data = state.data.replace(ctrl=self.ctrl(actions))
         x_before = self.forward_position(data)
-        data = physics.substeps(m, data, self.num_substeps, self._fixed_iterations)
+        data = physics.substeps(m, data, self.num_substeps, self._fixed_iterations, self._unroll)
         if self._needs_cfrc_ext:
             # Gymnasium calls mj_rnePostConstraint after mj_step to fill cfrc_ext.
             data = mjx.rne_postconstraint(m, data)

@@ -25,6 +25,14 @@ copy the predicate to the host after every iteration (a device-host round trip p
 iteration, ``iterations`` x substeps of them per env step), while a loop of known trip count
 needs none. Under ``vmap`` the while loop already ran every lane until the slowest converged,
 so a batch does the same arithmetic either way.
+
+``unroll=True`` (:attr:`envs.mamujoco.model.SolverProfile.unroll`) goes further: the
+substeps, the solver's iterations and each line search's iterations are all traced in line
+(``frame_skip x substeps_per_frame x iterations x ls_iterations`` copies of the line-search
+body for one env step), each copy a no-op once its loop would have stopped. One env step is
+then straight-line code, with no loop for the GPU runtime to drive from the host kernel by
+kernel, which XLA can fuse across iterations and capture whole in a CUDA graph; the price is
+compile time, which grows with the number of copies.
 """
 
 from __future__ import annotations
@@ -116,11 +124,43 @@ def _fixed_trip_jax(max_iter: int) -> _Overlay:
     return _Overlay(jax, lax=_Overlay(jax.lax, while_loop=while_loop))
 
 
-def step(m: mjx.Model, d: mjx.Data, fixed_iterations: bool = False) -> mjx.Data:
+def _while_loop_unrolled(cond_fun, body_fun, init_val, max_iter: int):
+    """``mjx_solver._while_loop_scan`` with its ``max_iter`` steps traced in line: each
+    step applies ``body_fun`` while the predicate still holds and returns its input after,
+    so the result equals the scan's."""
+    val, running = init_val, cond_fun(init_val)
+    for _ in range(max_iter):
+        stepped = body_fun(val)
+        val = jax.tree.map(lambda new, old, go=running: jnp.where(go, new, old), stepped, val)
+        running = running & cond_fun(val)
+    return val
+
+
+def _unrolled_jax(max_iter: int) -> _Overlay:
+    """The ``jax`` module as MJX's solver module sees it under ``unroll``: its
+    ``lax.while_loop`` becomes :func:`_while_loop_unrolled` of ``max_iter`` steps."""
+
+    def while_loop(cond_fun, body_fun, init_val):
+        return _while_loop_unrolled(cond_fun, body_fun, init_val, max_iter)
+
+    return _Overlay(jax, lax=_Overlay(jax.lax, while_loop=while_loop))
+
+
+def step(m: mjx.Model, d: mjx.Data, fixed_iterations: bool = False, unroll: bool = False) -> mjx.Data:
     """``mjx.step`` (one substep) with C's plane-capsule contact frames; with
-    ``fixed_iterations`` the solver loop has a fixed trip count (module docstring)."""
-    solver_jax = _fixed_trip_jax(int(m.opt.iterations)) if fixed_iterations else jax
-    with _swapped(mjx_forward, "fwd_position", _fwd_position), _swapped(mjx_solver, "jax", solver_jax):
+    ``fixed_iterations`` the solver loop has a fixed trip count, with ``unroll`` the solver
+    and line-search loops are traced in line (module docstring)."""
+    iterations = int(m.opt.iterations)
+    if unroll:
+        solver_jax, line_search_loop = _unrolled_jax(iterations), _while_loop_unrolled
+    else:
+        solver_jax = _fixed_trip_jax(iterations) if fixed_iterations else jax
+        line_search_loop = mjx_solver._while_loop_scan
+    with (
+        _swapped(mjx_forward, "fwd_position", _fwd_position),
+        _swapped(mjx_solver, "jax", solver_jax),
+        _swapped(mjx_solver, "_while_loop_scan", line_search_loop),
+    ):
         return mjx.step(m, d)
 
 
@@ -130,6 +170,13 @@ def forward(m: mjx.Model, d: mjx.Data) -> mjx.Data:
         return mjx.forward(m, d)
 
 
-def substeps(m: mjx.Model, d: mjx.Data, num: int, fixed_iterations: bool = False) -> mjx.Data:
-    """``num`` substeps in a ``lax.fori_loop`` (a loop primitive: compile time is flat in num)."""
+def substeps(
+    m: mjx.Model, d: mjx.Data, num: int, fixed_iterations: bool = False, unroll: bool = False
+) -> mjx.Data:
+    """``num`` substeps: a ``lax.fori_loop`` (a loop primitive: compile time is flat in
+    ``num``), or with ``unroll`` ``num`` unrolled substeps traced in line."""
+    if unroll:
+        for _ in range(num):
+            d = step(m, d, unroll=True)
+        return d
     return jax.lax.fori_loop(0, num, lambda _, x: step(m, x, fixed_iterations), d)

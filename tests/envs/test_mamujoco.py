@@ -416,24 +416,32 @@ _CONTACT_XML = """<mujoco><option timestep="0.005" iterations="4" ls_iterations=
 </worldbody></mujoco>"""
 
 
-def test_fixed_iteration_solver_loop_gives_the_same_physics():
+def test_fixed_and_unrolled_solver_loops_give_the_same_physics():
     """``fixed_iterations``: the solver's while loop becomes a scan of ``opt.iterations``
-    steps (no while primitive left in one substep), with bit-identical states under vmap
-    through 40 contact-rich substeps of a capsule and a box dropped on a plane."""
+    steps (no while primitive left in one substep); ``unroll``: every loop is traced in line
+    (no loop primitive left in a run of substeps). Both give the while loop's states under
+    vmap: 40 contact-rich substeps of a capsule and a box dropped on a plane for the scan,
+    and one more substep from the 40th for the (slow to compile) unrolled form."""
     from envs.mamujoco import physics
 
     m = mjx.put_model(mujoco.MjModel.from_xml_string(_CONTACT_XML), impl="jax")
     d0 = mjx.make_data(m)
+    modes = {"while": {}, "fixed": dict(fixed_iterations=True), "unrolled": dict(unroll=True)}
 
-    def final_qpos(fixed):
-        def one(dz):
-            return physics.substeps(m, d0.replace(qpos=d0.qpos.at[2].add(dz)), 40, fixed).qpos
+    def run(mode, num, d):
+        return jax.jit(jax.vmap(lambda x: physics.substeps(m, x, num, **modes[mode])))(d)
 
-        return jax.jit(jax.vmap(one))(jnp.linspace(-0.2, 0.1, 3))
-
-    np.testing.assert_array_equal(final_qpos(True), final_qpos(False))
+    drops = jax.vmap(lambda dz: d0.replace(qpos=d0.qpos.at[2].add(dz)))(jnp.linspace(-0.2, 0.1, 3))
+    reference = run("while", 40, drops)
+    np.testing.assert_array_equal(run("fixed", 40, drops).qpos, reference.qpos)
+    assert float(jnp.max(jnp.abs(reference.qpos - d0.qpos))) > 0.05  # the bodies did fall and hit
+    np.testing.assert_allclose(
+        run("unrolled", 1, reference).qpos, run("while", 1, reference).qpos, rtol=0, atol=1e-6
+    )
     loops = {
-        fixed: str(jax.make_jaxpr(lambda d, f=fixed: physics.step(m, d, f))(d0)).count("while[")
-        for fixed in (False, True)
+        mode: str(jax.make_jaxpr(lambda d, kw=kw: physics.step(m, d, **kw))(d0)).count("while[")
+        for mode, kw in modes.items()
     }
-    assert loops == {False: 1, True: 0}, loops
+    assert loops == {"while": 1, "fixed": 0, "unrolled": 0}, loops
+    unrolled_jaxpr = str(jax.make_jaxpr(lambda d: physics.substeps(m, d, 2, unroll=True))(d0))
+    assert "while[" not in unrolled_jaxpr and "scan[" not in unrolled_jaxpr and "cond[" not in unrolled_jaxpr
