@@ -1,0 +1,107 @@
+"""Probe: where does a simple_speaker_listener policy lose return: the speaker's words or the
+listener's moves?
+
+The speaker sees the goal landmark's colour and says one of three words; the listener sees the
+landmarks' offsets and the word, and is rewarded by -|pos - goal|^2 each step. For each run
+directory (any ``load_policy`` run: MAFIS, BC, the expert) this rolls ``--episodes`` episodes
+with the run's own execution rule and records, in
+``experiments/results/speaker_listener_probe.json``:
+
+* ``word_table`` (f[3 goals, 3 words]): how often the speaker says each word for each goal
+  (a code the listener can read has one word per goal with probability 1);
+* ``goal_x_nearest_at_end`` (f[3, 3]): for each goal, which landmark the listener is nearest
+  to at the episode's last step;
+* ``ends_nearest_goal``: the fraction of episodes that end nearest the goal;
+  ``dist_to_goal_when_right`` and ``dist_to_nearest_when_wrong`` (medians): whether the
+  listener settles on a landmark or stops between them;
+* ``end_speed``: the median of the listener's observed speed at the last step.
+
+    python -m experiments.speaker_listener_probe experiments/checkpoints/protocol_authors/mafis_online/mpe_simple_speaker_listener experiments/checkpoints/bc_offline/mpe_simple_speaker_listener experiments/experts/mpe_simple_speaker_listener
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import tyro
+
+REPO = Path(__file__).resolve().parents[1]
+ENV_ID = "mpe/simple_speaker_listener"
+
+
+@dataclass(frozen=True, kw_only=True)
+class ProbeArgs:
+    """Speaker and listener diagnostics of trained simple_speaker_listener runs."""
+
+    runs: tyro.conf.Positional[tuple[Path, ...]]
+    """Run directories (``load_policy``) to read, in the order they are reported."""
+    episodes: int = 200
+    seed: int = 7
+    """The rollout key is ``jax.random.key(seed)``."""
+    out: Path = REPO / "experiments" / "results" / "speaker_listener_probe.json"
+
+
+def diagnose(obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> dict:
+    """The probe's statistics of recorded episodes.
+
+    Args:
+        obs: f32[E, T+1, 2, 11]; the speaker's entries 0..2 are the goal's colour, the
+            listener's are [vel (2), landmark_j - pos (6), the word (3)].
+        actions: i32[E, T, 2]; the speaker's word in 0..2 (3, 4 are unavailable to it).
+        rewards: f32[E, T, 2].
+    """
+    num = obs.shape[0]
+    goal = obs[:, 0, 0, :3].argmax(-1)
+    words = actions[:, :, 0]
+    word_table = np.zeros((3, 3))
+    np.add.at(word_table, (np.repeat(goal, words.shape[1]), np.clip(words.ravel(), 0, 2)), 1.0)
+    word_table /= word_table.sum(1, keepdims=True)
+    offsets = obs[:, -1, 1, 2:8].reshape(num, 3, 2)
+    dist = np.linalg.norm(offsets, axis=-1)
+    nearest = dist.argmin(-1)
+    right = nearest == goal
+    confusion = np.zeros((3, 3))
+    np.add.at(confusion, (goal, nearest), 1.0)
+    confusion /= np.maximum(confusion.sum(1, keepdims=True), 1.0)
+    return {
+        "return_mean": float(rewards[:, :, 0].sum(1).mean()),
+        "word_table": np.round(word_table, 3).tolist(),
+        "goal_x_nearest_at_end": np.round(confusion, 3).tolist(),
+        "ends_nearest_goal": float(right.mean()),
+        "dist_to_goal_when_right": float(np.median(dist[right, goal[right]])) if right.any() else None,
+        "dist_to_nearest_when_wrong": float(np.median(dist.min(-1)[~right])) if (~right).any() else None,
+        "end_speed": float(np.median(np.linalg.norm(obs[:, -1, 1, :2], axis=-1))),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    import jax
+
+    from envs import make
+    from mafis_jax.policy import load_policy
+    from mafis_jax.results import write_results
+    from mafis_jax.rollout import make_rollout
+
+    args = tyro.cli(ProbeArgs, args=argv, prog="python -m experiments.speaker_listener_probe")
+    rows = []
+    for run in args.runs:
+        policy = load_policy(run)
+        if policy.env_id != ENV_ID:
+            raise ValueError(f"{run}: a {policy.env_id} run; this probe reads {ENV_ID} runs only")
+        roll = make_rollout(make(ENV_ID), policy.step_fn, policy.init_carry_fn, args.episodes, record=True)
+        demos, _ = roll(policy.params, jax.random.key(args.seed))
+        row = {"run": str(run), "algo": policy.info.get("algo"), "step": policy.info.get("step"),
+               **diagnose(np.asarray(demos.obs), np.asarray(demos.actions), np.asarray(demos.rewards))}
+        print(f"{run}: return {row['return_mean']:.2f}, ends nearest the goal {row['ends_nearest_goal']:.3f}, "
+              f"median distance when right {row['dist_to_goal_when_right']:.3f}")
+        rows.append(row)
+    write_results(args.out, {"env_id": ENV_ID, "episodes": args.episodes, "seed": args.seed, "rows": rows})
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,55 @@
+"""experiments/speaker_listener_probe.py: its reading of the env's observations, and its
+statistics on episodes built by hand."""
+
+import jax
+import numpy as np
+
+from envs import make
+from experiments.speaker_listener_probe import ENV_ID, diagnose
+
+
+def _episodes(goal, offsets_end, words, speed_end=0.1, steps=3):
+    """E episodes of ``steps`` steps: the speaker sees LANDMARK colours of ``goal``; the
+    listener's landmark offsets at the last observation are ``offsets_end`` f[E, 3, 2]."""
+    from envs.mpe.simple_speaker_listener import LANDMARK_COLORS
+
+    num = len(goal)
+    obs = np.zeros((num, steps + 1, 2, 11), np.float32)
+    obs[:, :, 0, :3] = LANDMARK_COLORS[goal][:, None]
+    obs[:, -1, 1, 2:8] = np.asarray(offsets_end).reshape(num, 6)
+    obs[:, -1, 1, 0] = speed_end
+    actions = np.zeros((num, steps, 2), np.int32)
+    actions[:, :, 0] = np.asarray(words)[:, None]
+    rewards = -np.ones((num, steps, 2), np.float32)
+    return obs, actions, rewards
+
+
+def test_the_speakers_colour_names_the_goal_and_the_listener_sees_landmark_offsets():
+    env = make(ENV_ID)
+    for k in range(6):
+        state, ts = env.reset(jax.random.key(k))
+        obs = np.asarray(ts.obs)
+        goal = int(state.goal[0])
+        assert obs[0, :3].argmax() == goal
+        offsets = np.asarray(state.landmark_pos - state.agent_pos[1]).ravel()
+        np.testing.assert_allclose(obs[1, 2:8], offsets, atol=1e-6)
+
+
+def test_diagnose_counts_words_and_where_the_listener_ends():
+    goal = np.array([0, 1, 2, 0])
+    far = [3.0, 3.0]
+    offsets = [
+        [[0.1, 0.0], far, far],   # goal 0, ends at landmark 0 (right, 0.1 away)
+        [far, [0.0, 0.3], far],   # goal 1, right, 0.3 away
+        [[0.5, 0.0], far, far],   # goal 2, ends nearest landmark 0 (wrong, 0.5 from it)
+        [[0.2, 0.0], far, far],   # goal 0, right, 0.2 away
+    ]
+    words = [1, 0, 2, 2]          # goal 0 gets word 1 once and word 2 once
+    d = diagnose(*_episodes(goal, offsets, words))
+    np.testing.assert_allclose(d["word_table"], [[0, 0.5, 0.5], [1, 0, 0], [0, 0, 1]])
+    np.testing.assert_allclose(d["goal_x_nearest_at_end"], [[1, 0, 0], [0, 1, 0], [1, 0, 0]])
+    assert d["ends_nearest_goal"] == 0.75
+    np.testing.assert_allclose(d["dist_to_goal_when_right"], 0.2, rtol=1e-6)
+    np.testing.assert_allclose(d["dist_to_nearest_when_wrong"], 0.5, rtol=1e-6)
+    np.testing.assert_allclose(d["end_speed"], 0.1, rtol=1e-6)
+    assert d["return_mean"] == -3.0
