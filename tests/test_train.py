@@ -263,6 +263,34 @@ def test_periodic_and_final_evaluation(tmp_path, spread_env, spread_demos):
     assert -80 < ev["return_mean"] < 0 and ev["return_24_mean"] >= ev["return_mean"]
 
 
+def test_final_evaluation_reuses_the_last_periodic_one_at_equal_episodes(
+    tmp_path, spread_env, spread_demos, monkeypatch
+):
+    """With as many final as periodic episodes, one evaluator is built, and the final
+    evaluation is the periodic one at the last update (the same keys give the same stats)."""
+    from mafis_jax.train import loop
+
+    built = []
+    real = loop.make_seed_evaluator
+
+    def counting(*args, **kwargs):
+        built.append(args[-1])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(loop, "make_seed_evaluator", counting)
+    run_cfg = _run_cfg(num_updates=40, eval_every=20, eval_episodes=4, final_eval_episodes=4)
+    result = run_training(run_cfg, ALGO, spread_demos, tmp_path, config=CONFIG, env=spread_env, quiet=True)
+    assert built == [4]
+    at_end = sorted((r for r in read_metrics(tmp_path) if r["step"] == 40), key=lambda r: r["seed"])
+    np.testing.assert_allclose(
+        result.evaluation["per_seed"]["return_mean"], [r["eval/return"] for r in at_end], rtol=1e-6
+    )
+    keys = jax.vmap(split_root)(seed_keys(run_cfg))
+    _, stats = rollout(spread_env, ALGO.policy_step, ALGO.init_carry, result.state.params[1],
+                       jax.random.fold_in(keys.eval[1], 40), 4, record=False)
+    np.testing.assert_allclose(result.evaluation["per_seed"]["return_mean"][1], np.mean(stats.returns), rtol=1e-5)
+
+
 def test_time_limit_stops_at_a_chunk_and_resumes_exactly(tmp_path, spread_demos):
     run_cfg = _run_cfg(num_updates=60)
     first = run_training(

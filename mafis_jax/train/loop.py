@@ -244,7 +244,10 @@ def run_training(
             env, algo.policy_step, algo.init_carry, run_cfg.eval_episodes
         )
     if env is not None:
-        final_evaluator = make_seed_evaluator(
+        # The same episode count is the same program: reuse it (and, below, its stats at the
+        # last update, which the final evaluation would only recompute with the same keys).
+        same = evaluator is not None and run_cfg.final_eval_episodes == run_cfg.eval_episodes
+        final_evaluator = evaluator if same else make_seed_evaluator(
             env, algo.policy_step, algo.init_carry, run_cfg.final_eval_episodes
         )
 
@@ -254,6 +257,7 @@ def run_training(
 
     step = start
     last: list[dict[str, float]] = []
+    last_eval: tuple[int, Any] | None = None
     with (
         MetricsLogger(run_dir) as logger,
         progress_bar(
@@ -308,6 +312,7 @@ def run_training(
             )
             if due:
                 stats = evaluate(evaluator, step)
+                last_eval = (step, stats)
                 logged["eval/return"] = stats.returns.mean(axis=-1)
                 logged["eval/return_24"] = stats.returns_24.mean(axis=-1)
             last = logger.log_seeds(step, logged)
@@ -327,7 +332,10 @@ def run_training(
         )
     final_stats = None
     if final_evaluator is not None:
-        final_stats = evaluate(final_evaluator, step)
+        if final_evaluator is evaluator and last_eval is not None and last_eval[0] == step:
+            final_stats = last_eval[1]
+        else:
+            final_stats = evaluate(final_evaluator, step)
         evaluation = summarize(final_stats, step=step, source="train")
         write_eval(run_dir, evaluation)
     return TrainResult(
