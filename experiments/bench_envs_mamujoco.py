@@ -119,9 +119,12 @@ VARIANTS = {
     # both: half the substeps and no solver-loop read-backs
     "fixed_iterations_full_step": dict(fixed_iterations=True, integrator="euler", substeps_per_frame=1),
     # every loop of a step traced in line (same physics as fixed_iterations)
-    "unrolled": dict(unroll=True),
+    "unrolled": dict(unroll="step"),
     # the same at the XML's timestep: half the copies, so half the compile time
-    "unrolled_full_step": dict(unroll=True, integrator="euler", substeps_per_frame=1),
+    "unrolled_full_step": dict(unroll="step", integrator="euler", substeps_per_frame=1),
+    # the solver's loops traced in line, the substeps a loop: one substep's copies to compile
+    "unrolled_solver": dict(unroll="solver"),
+    "unrolled_solver_full_step": dict(unroll="solver", integrator="euler", substeps_per_frame=1),
 }
 
 

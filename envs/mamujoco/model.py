@@ -73,10 +73,11 @@ class SolverProfile:
     """Run the constraint solver's loop for exactly ``iterations`` steps, no-ops after
     convergence, instead of MJX's ``while_loop`` (same result, no per-iteration predicate
     read-back on a GPU; :mod:`envs.mamujoco.physics`)."""
-    unroll: bool = False
-    """Trace every loop of an env step in line (substeps, solver iterations, line-search
-    iterations): the same result as ``fixed_iterations`` as straight-line code, at a compile
-    time that grows with the number of copies (:mod:`envs.mamujoco.physics`)."""
+    unroll: str = "none"
+    """``"solver"``: trace the solver's and line searches' iterations in line, the substeps
+    staying a loop; ``"step"``: trace every loop of an env step in line. Both give the
+    ``fixed_iterations`` physics as straight-line code, at a compile time that grows with the
+    number of copies (:mod:`envs.mamujoco.physics`)."""
 
 
 REFERENCE = SolverProfile(name="reference")

@@ -26,13 +26,14 @@ iteration, ``iterations`` x substeps of them per env step), while a loop of know
 needs none. Under ``vmap`` the while loop already ran every lane until the slowest converged,
 so a batch does the same arithmetic either way.
 
-``unroll=True`` (:attr:`envs.mamujoco.model.SolverProfile.unroll`) goes further: the
-substeps, the solver's iterations and each line search's iterations are all traced in line
-(``frame_skip x substeps_per_frame x iterations x ls_iterations`` copies of the line-search
-body for one env step), each copy a no-op once its loop would have stopped. One env step is
-then straight-line code, with no loop for the GPU runtime to drive from the host kernel by
-kernel, which XLA can fuse across iterations and capture whole in a CUDA graph; the price is
-compile time, which grows with the number of copies.
+``unroll`` (:attr:`envs.mamujoco.model.SolverProfile.unroll`) goes further. ``"solver"``
+traces the solver's iterations and each line search's iterations in line
+(``iterations x ls_iterations`` copies of the line-search body per substep), each copy a no-op
+once its loop would have stopped, and keeps the substeps a loop; ``"step"`` also traces the
+substeps in line (``frame_skip x substeps_per_frame`` times as many copies). A substep, or a
+whole env step, is then straight-line code with no loop for the GPU runtime to drive from the
+host kernel by kernel, which XLA can fuse across iterations and capture whole in a CUDA graph.
+The price is compile time, which grows with the number of copies.
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ from mujoco.mjx._src import collision_driver, constraint, smooth
 from mujoco.mjx._src import forward as mjx_forward
 from mujoco.mjx._src import solver as mjx_solver
 
-__all__ = ["c_contact_frames", "step", "substeps"]
+__all__ = ["UNROLL_MODES", "c_contact_frames", "step", "substeps"]
 
 _LOCK = threading.RLock()
 
@@ -170,13 +171,20 @@ def forward(m: mjx.Model, d: mjx.Data) -> mjx.Data:
         return mjx.forward(m, d)
 
 
+UNROLL_MODES = ("none", "solver", "step")
+
+
 def substeps(
-    m: mjx.Model, d: mjx.Data, num: int, fixed_iterations: bool = False, unroll: bool = False
+    m: mjx.Model, d: mjx.Data, num: int, fixed_iterations: bool = False, unroll: str = "none"
 ) -> mjx.Data:
     """``num`` substeps: a ``lax.fori_loop`` (a loop primitive: compile time is flat in
-    ``num``), or with ``unroll`` ``num`` unrolled substeps traced in line."""
-    if unroll:
+    ``num``) of :func:`step`, its solver loops traced in line under ``unroll="solver"``; or
+    under ``unroll="step"`` ``num`` such substeps traced in line (module docstring)."""
+    if unroll not in UNROLL_MODES:
+        raise ValueError(f"unroll must be one of {UNROLL_MODES}, got {unroll!r}")
+    in_line = unroll != "none"
+    if unroll == "step":
         for _ in range(num):
             d = step(m, d, unroll=True)
         return d
-    return jax.lax.fori_loop(0, num, lambda _, x: step(m, x, fixed_iterations), d)
+    return jax.lax.fori_loop(0, num, lambda _, x: step(m, x, fixed_iterations, in_line), d)

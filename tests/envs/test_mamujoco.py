@@ -418,15 +418,16 @@ _CONTACT_XML = """<mujoco><option timestep="0.005" iterations="4" ls_iterations=
 
 def test_fixed_and_unrolled_solver_loops_give_the_same_physics():
     """``fixed_iterations``: the solver's while loop becomes a scan of ``opt.iterations``
-    steps (no while primitive left in one substep); ``unroll``: every loop is traced in line
-    (no loop primitive left in a run of substeps). Both give the while loop's states under
+    steps (no while primitive left in one substep); ``unroll``: the solver's loops
+    ("solver") or every loop ("step") are traced in line (no loop primitive left in a
+    substep, or in a run of substeps). Both give the while loop's states under
     vmap: 40 contact-rich substeps of a capsule and a box dropped on a plane for the scan,
     and one more substep from the 40th for the (slow to compile) unrolled form."""
     from envs.mamujoco import physics
 
     m = mjx.put_model(mujoco.MjModel.from_xml_string(_CONTACT_XML), impl="jax")
     d0 = mjx.make_data(m)
-    modes = {"while": {}, "fixed": dict(fixed_iterations=True), "unrolled": dict(unroll=True)}
+    modes = {"while": {}, "fixed": dict(fixed_iterations=True), "unrolled": dict(unroll="step")}
 
     def run(mode, num, d):
         return jax.jit(jax.vmap(lambda x: physics.substeps(m, x, num, **modes[mode])))(d)
@@ -440,8 +441,12 @@ def test_fixed_and_unrolled_solver_loops_give_the_same_physics():
     )
     loops = {
         mode: str(jax.make_jaxpr(lambda d, kw=kw: physics.step(m, d, **kw))(d0)).count("while[")
-        for mode, kw in modes.items()
+        for mode, kw in {**modes, "unrolled": dict(unroll=True)}.items()
     }
     assert loops == {"while": 1, "fixed": 0, "unrolled": 0}, loops
-    unrolled_jaxpr = str(jax.make_jaxpr(lambda d: physics.substeps(m, d, 2, unroll=True))(d0))
-    assert "while[" not in unrolled_jaxpr and "scan[" not in unrolled_jaxpr and "cond[" not in unrolled_jaxpr
+    for mode, loops_left in (("step", 0), ("solver", 1)):  # "solver": the substeps' loop only
+        jaxpr = str(jax.make_jaxpr(lambda d, u=mode: physics.substeps(m, d, 2, unroll=u))(d0))
+        loops = sum(jaxpr.count(p) for p in ("while[", "scan[", "cond["))
+        assert loops == loops_left, (mode, loops)
+    with pytest.raises(ValueError, match="unroll must be one of"):
+        physics.substeps(m, d0, 2, unroll="everything")
