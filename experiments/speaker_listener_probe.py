@@ -55,10 +55,11 @@ def diagnose(obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> dict:
     """
     num = obs.shape[0]
     goal = obs[:, 0, 0, :3].argmax(-1)
-    words = actions[:, :, 0]
+    words = actions[:, :, 0].ravel()
+    said = words < 3  # the speaker's actions 3 and 4 are unavailable: never counted as words
     word_table = np.zeros((3, 3))
-    np.add.at(word_table, (np.repeat(goal, words.shape[1]), np.clip(words.ravel(), 0, 2)), 1.0)
-    word_table /= word_table.sum(1, keepdims=True)
+    np.add.at(word_table, (np.repeat(goal, actions.shape[1])[said], words[said]), 1.0)
+    word_table /= np.maximum(word_table.sum(1, keepdims=True), 1.0)
     offsets = obs[:, -1, 1, 2:8].reshape(num, 3, 2)
     dist = np.linalg.norm(offsets, axis=-1)
     nearest = dist.argmin(-1)
