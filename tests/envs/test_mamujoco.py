@@ -422,22 +422,27 @@ def test_fixed_and_unrolled_solver_loops_give_the_same_physics():
     ("solver") or every loop ("step") are traced in line (no loop primitive left in a
     substep, or in a run of substeps). Both give the while loop's states under
     vmap: 40 contact-rich substeps of a capsule and a box dropped on a plane for the scan,
-    and one more substep from the 40th for the (slow to compile) unrolled form."""
+    and one more substep from the 40th, with a 2-iteration solver, for the (slow to compile)
+    unrolled form."""
     from envs.mamujoco import physics
 
     m = mjx.put_model(mujoco.MjModel.from_xml_string(_CONTACT_XML), impl="jax")
     d0 = mjx.make_data(m)
     modes = {"while": {}, "fixed": dict(fixed_iterations=True), "unrolled": dict(unroll="step")}
 
-    def run(mode, num, d):
-        return jax.jit(jax.vmap(lambda x: physics.substeps(m, x, num, **modes[mode])))(d)
+    def run(mode, num, d, model=m):
+        return jax.jit(jax.vmap(lambda x: physics.substeps(model, x, num, **modes[mode])))(d)
 
     drops = jax.vmap(lambda dz: d0.replace(qpos=d0.qpos.at[2].add(dz)))(jnp.linspace(-0.2, 0.1, 3))
     reference = run("while", 40, drops)
     np.testing.assert_array_equal(run("fixed", 40, drops).qpos, reference.qpos)
     assert float(jnp.max(jnp.abs(reference.qpos - d0.qpos))) > 0.05  # the bodies did fall and hit
+    # the unrolled substep on a cheaper solver (2 x 2 line-search copies to compile, not 4 x 4)
+    mj_small = mujoco.MjModel.from_xml_string(_CONTACT_XML)
+    mj_small.opt.iterations, mj_small.opt.ls_iterations = 2, 2
+    small = mjx.put_model(mj_small, impl="jax")
     np.testing.assert_allclose(
-        run("unrolled", 1, reference).qpos, run("while", 1, reference).qpos, rtol=0, atol=1e-6
+        run("unrolled", 1, reference, small).qpos, run("while", 1, reference, small).qpos, rtol=0, atol=1e-6
     )
     loops = {
         mode: str(jax.make_jaxpr(lambda d, kw=kw: physics.step(m, d, **kw))(d0)).count("while[")
