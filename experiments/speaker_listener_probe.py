@@ -14,13 +14,22 @@ with the run's own execution rule and records, in
 * ``ends_nearest_goal``: the fraction of episodes that end nearest the goal;
   ``dist_to_goal_when_right`` and ``dist_to_nearest_when_wrong`` (medians): whether the
   listener settles on a landmark or stops between them;
-* ``end_speed``: the median of the listener's observed speed at the last step.
+* ``end_speed``: the median of the listener's observed speed at the last step;
+* ``listener_agreement_by_goal_distance``: on the demonstrations' states (the policy's
+  recurrent state carried along the expert's observations), how often the listener's greedy
+  action equals the expert's, by the listener's distance to the goal at that step
+  (:data:`DISTANCE_BINS`);
+* ``own_states_agreement_by_goal_distance``: the same on the states of the policy's own
+  rollouts above, against the expert policy's action there (``--expert``, deterministic,
+  its recurrent state carried along the same observations): whether the policy does what the
+  expert would do where the demonstrations never went.
 
     python -m experiments.speaker_listener_probe experiments/checkpoints/protocol_authors/mafis_online/mpe_simple_speaker_listener experiments/checkpoints/bc_offline/mpe_simple_speaker_listener experiments/experts/mpe_simple_speaker_listener
 """
 
 from __future__ import annotations
 
+import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +39,8 @@ import tyro
 
 REPO = Path(__file__).resolve().parents[1]
 ENV_ID = "mpe/simple_speaker_listener"
+DISTANCE_BINS = (0.0, 0.1, 0.3, 0.6, np.inf)
+"""Edges of the listener-to-goal distance bins of the agreement statistic."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -41,6 +52,10 @@ class ProbeArgs:
     episodes: int = 200
     seed: int = 7
     """The rollout key is ``jax.random.key(seed)``."""
+    data: Path = REPO / "experiments" / "data" / "mpe_simple_speaker_listener.h5"
+    """The demonstrations whose states the agreement statistic reads."""
+    expert: Path = REPO / "experiments" / "experts" / "mpe_simple_speaker_listener"
+    """The expert run that labels the policies' own states."""
     out: Path = REPO / "experiments" / "results" / "speaker_listener_probe.json"
 
 
@@ -78,28 +93,95 @@ def diagnose(obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> dict:
     }
 
 
+def agreement_by_distance(greedy: np.ndarray, expert: np.ndarray, obs: np.ndarray, mask: np.ndarray) -> list:
+    """Listener agreement with the expert per distance bin.
+
+    Args:
+        greedy, expert: i32[E, T] the listener's actions (the policy's greedy one, the expert's).
+        obs: f32[E, T+1, 2, 11] the demonstrations' observations (goal from the speaker's).
+        mask: bool[E, T] real steps.
+    Returns:
+        One ``{"bin": [lo, hi], "steps": k, "agreement": fraction or None}`` per bin.
+    """
+    num, steps = expert.shape
+    goal = obs[:, 0, 0, :3].argmax(-1)
+    offsets = obs[:, :steps, 1, 2:8].reshape(num, steps, 3, 2)
+    dist = np.linalg.norm(offsets[np.arange(num), :, goal], axis=-1)
+    rows = []
+    for lo, hi in zip(DISTANCE_BINS[:-1], DISTANCE_BINS[1:], strict=True):
+        sel = mask & (dist >= lo) & (dist < hi)
+        rows.append({"bin": [lo, None if np.isinf(hi) else hi], "steps": int(sel.sum()),
+                     "agreement": float((greedy[sel] == expert[sel]).mean()) if sel.any() else None})
+    return rows
+
+
+def greedy_policy(run: Path):
+    """The run's policy with its discrete execution set to greedy (runs without that
+    setting, such as the deterministic expert, as they are)."""
+    import importlib
+
+    from mafis_jax.policy import LOADERS
+
+    config = json.loads((run / "config.json").read_text())
+    algo_config = config.get("algo_config")
+    if isinstance(algo_config, dict) and "discrete_execution" in algo_config:
+        config = {**config, "algo_config": {**algo_config, "discrete_execution": "greedy"}}
+    module_name, func_name = LOADERS[config["algo"]].split(":")
+    return getattr(importlib.import_module(module_name), func_name)(run, config)
+
+
+def listener_actions_along(policy, obs, avail) -> np.ndarray:
+    """i32[E, T]: ``policy``'s listener action at each step of given episodes, its recurrent
+    state carried along their observations ``obs`` f32[E, T+1, 2, 11] (``avail`` likewise)."""
+    import jax
+    import jax.numpy as jnp
+
+    def episode(obs, avail):
+        def step(carry, t):
+            carry, actions = policy.step_fn(policy.params, jax.random.key(0), carry, obs[t], avail[t], t == 0)
+            return carry, actions[1]
+
+        return jax.lax.scan(step, policy.init_carry_fn(), jnp.arange(obs.shape[0] - 1))[1]
+
+    return np.asarray(jax.jit(jax.vmap(episode))(obs, avail))
+
+
 def main(argv: list[str] | None = None) -> int:
     import jax
 
     from envs import make
+    from mafis_jax.data import load_demonstrations
     from mafis_jax.policy import load_policy
     from mafis_jax.results import write_results
     from mafis_jax.rollout import make_rollout
 
     args = tyro.cli(ProbeArgs, args=argv, prog="python -m experiments.speaker_listener_probe")
+    demos = load_demonstrations(args.data)
+    expert_np = [np.asarray(x) for x in (demos.obs, demos.actions, demos.mask)]
+    expert = greedy_policy(args.expert)
     rows = []
     for run in args.runs:
         policy = load_policy(run)
         if policy.env_id != ENV_ID:
             raise ValueError(f"{run}: a {policy.env_id} run; this probe reads {ENV_ID} runs only")
         roll = make_rollout(make(ENV_ID), policy.step_fn, policy.init_carry_fn, args.episodes, record=True)
-        demos, _ = roll(policy.params, jax.random.key(args.seed))
+        rolled, _ = roll(policy.params, jax.random.key(args.seed))
         row = {"run": str(run), "algo": policy.info.get("algo"), "step": policy.info.get("step"),
-               **diagnose(np.asarray(demos.obs), np.asarray(demos.actions), np.asarray(demos.rewards))}
+               **diagnose(np.asarray(rolled.obs), np.asarray(rolled.actions), np.asarray(rolled.rewards))}
+        if Path(run).resolve() != args.expert.resolve():
+            greedy = greedy_policy(Path(run))
+            on_demos = listener_actions_along(greedy, demos.obs, demos.avail_actions)
+            row["listener_agreement_by_goal_distance"] = agreement_by_distance(
+                on_demos, expert_np[1][:, :, 1], expert_np[0], expert_np[2])
+            mine = listener_actions_along(greedy, rolled.obs, rolled.avail_actions)
+            labels = listener_actions_along(expert, rolled.obs, rolled.avail_actions)
+            row["own_states_agreement_by_goal_distance"] = agreement_by_distance(
+                mine, labels, np.asarray(rolled.obs), np.asarray(rolled.mask))
         print(f"{run}: return {row['return_mean']:.2f}, ends nearest the goal {row['ends_nearest_goal']:.3f}, "
               f"median distance when right {row['dist_to_goal_when_right']:.3f}")
         rows.append(row)
-    write_results(args.out, {"env_id": ENV_ID, "episodes": args.episodes, "seed": args.seed, "rows": rows})
+    write_results(args.out, {"env_id": ENV_ID, "episodes": args.episodes, "seed": args.seed,
+                             "data": str(args.data), "rows": rows})
     print(f"wrote {args.out}")
     return 0
 

@@ -53,3 +53,22 @@ def test_diagnose_counts_words_and_where_the_listener_ends():
     np.testing.assert_allclose(d["dist_to_nearest_when_wrong"], 0.5, rtol=1e-6)
     np.testing.assert_allclose(d["end_speed"], 0.1, rtol=1e-6)
     assert d["return_mean"] == -3.0
+
+
+def test_agreement_by_distance_bins_the_listeners_distance_to_the_goal():
+    from experiments.speaker_listener_probe import agreement_by_distance
+
+    goal = np.array([0, 2])
+    steps = 2
+    obs, _, _ = _episodes(goal, np.zeros((2, 3, 2)), [0, 0], steps=steps)
+    # listener-to-goal offsets per step: episode 0 at 0.05 then 0.4; episode 1 at 0.2 then 1.0
+    for e, g, ds in ((0, 0, (0.05, 0.4)), (1, 2, (0.2, 1.0))):
+        for t, dist in enumerate(ds):
+            obs[e, t, 1, 2 + 2 * g] = dist
+    policy = np.array([[1, 2], [3, 4]])
+    expert = np.array([[1, 0], [3, 4]])
+    mask = np.array([[True, True], [True, False]])  # the last step of episode 1 is padding
+    rows = agreement_by_distance(policy, expert, obs, mask)
+    assert [r["steps"] for r in rows] == [1, 1, 1, 0]
+    assert [r["agreement"] for r in rows] == [1.0, 1.0, 0.0, None]
+    assert rows[-1]["bin"] == [0.6, None]
