@@ -52,6 +52,7 @@ from mujoco.mjx._src import solver as mjx_solver
 __all__ = ["UNROLL_MODES", "c_contact_frames", "step", "substeps"]
 
 _LOCK = threading.RLock()
+_SCAN_LOOP = mjx_solver._while_loop_scan  # MJX's own, kept before any trace swaps it
 
 
 def c_contact_frames(m: mjx.Model, d: mjx.Data) -> mjx.Data:
@@ -114,17 +115,6 @@ class _Overlay:
         return getattr(self._base, name)
 
 
-def _fixed_trip_jax(max_iter: int) -> _Overlay:
-    """The ``jax`` module as MJX's solver module sees it under ``fixed_iterations``:
-    ``lax.while_loop`` becomes ``mjx_solver._while_loop_scan`` of ``max_iter`` steps (after
-    the predicate turns false every step returns its input unchanged)."""
-
-    def while_loop(cond_fun, body_fun, init_val):
-        return mjx_solver._while_loop_scan(cond_fun, body_fun, init_val, max_iter)
-
-    return _Overlay(jax, lax=_Overlay(jax.lax, while_loop=while_loop))
-
-
 def _while_loop_unrolled(cond_fun, body_fun, init_val, max_iter: int):
     """``mjx_solver._while_loop_scan`` with its ``max_iter`` steps traced in line: each
     step applies ``body_fun`` while the predicate still holds and returns its input after,
@@ -137,12 +127,15 @@ def _while_loop_unrolled(cond_fun, body_fun, init_val, max_iter: int):
     return val
 
 
-def _unrolled_jax(max_iter: int) -> _Overlay:
-    """The ``jax`` module as MJX's solver module sees it under ``unroll``: its
-    ``lax.while_loop`` becomes :func:`_while_loop_unrolled` of ``max_iter`` steps."""
+def _bounded_jax(loop, max_iter: int) -> _Overlay:
+    """The ``jax`` module as MJX's solver module sees it under ``fixed_iterations`` or
+    ``unroll``: its ``lax.while_loop`` becomes ``loop(cond, body, init, max_iter)``, i.e.
+    ``mjx_solver._while_loop_scan`` (a scan of ``max_iter`` steps) or
+    :func:`_while_loop_unrolled`; after the predicate turns false every step returns its
+    input unchanged."""
 
     def while_loop(cond_fun, body_fun, init_val):
-        return _while_loop_unrolled(cond_fun, body_fun, init_val, max_iter)
+        return loop(cond_fun, body_fun, init_val, max_iter)
 
     return _Overlay(jax, lax=_Overlay(jax.lax, while_loop=while_loop))
 
@@ -151,12 +144,11 @@ def step(m: mjx.Model, d: mjx.Data, fixed_iterations: bool = False, unroll: bool
     """``mjx.step`` (one substep) with C's plane-capsule contact frames; with
     ``fixed_iterations`` the solver loop has a fixed trip count, with ``unroll`` the solver
     and line-search loops are traced in line (module docstring)."""
-    iterations = int(m.opt.iterations)
-    if unroll:
-        solver_jax, line_search_loop = _unrolled_jax(iterations), _while_loop_unrolled
+    line_search_loop = _while_loop_unrolled if unroll else _SCAN_LOOP
+    if unroll or fixed_iterations:
+        solver_jax = _bounded_jax(line_search_loop, int(m.opt.iterations))
     else:
-        solver_jax = _fixed_trip_jax(iterations) if fixed_iterations else jax
-        line_search_loop = mjx_solver._while_loop_scan
+        solver_jax = jax
     with (
         _swapped(mjx_forward, "fwd_position", _fwd_position),
         _swapped(mjx_solver, "jax", solver_jax),
