@@ -59,6 +59,13 @@ class ProbeArgs:
     out: Path = REPO / "experiments" / "results" / "speaker_listener_probe.json"
 
 
+def goal_and_distances(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """i[E] the goal landmark (from the speaker's colour) and f[E, T+1, 3] the listener's
+    distance to each landmark, from observations f32[E, T+1, 2, 11] (:func:`diagnose`)."""
+    offsets = obs[:, :, 1, 2:8].reshape(*obs.shape[:2], 3, 2)
+    return obs[:, 0, 0, :3].argmax(-1), np.linalg.norm(offsets, axis=-1)
+
+
 def diagnose(obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> dict:
     """The probe's statistics of recorded episodes.
 
@@ -68,15 +75,13 @@ def diagnose(obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> dict:
         actions: i32[E, T, 2]; the speaker's word in 0..2 (3, 4 are unavailable to it).
         rewards: f32[E, T, 2].
     """
-    num = obs.shape[0]
-    goal = obs[:, 0, 0, :3].argmax(-1)
+    goal, dist_all = goal_and_distances(obs)
     words = actions[:, :, 0].ravel()
     said = words < 3  # the speaker's actions 3 and 4 are unavailable: never counted as words
     word_table = np.zeros((3, 3))
     np.add.at(word_table, (np.repeat(goal, actions.shape[1])[said], words[said]), 1.0)
     word_table /= np.maximum(word_table.sum(1, keepdims=True), 1.0)
-    offsets = obs[:, -1, 1, 2:8].reshape(num, 3, 2)
-    dist = np.linalg.norm(offsets, axis=-1)
+    dist = dist_all[:, -1]
     nearest = dist.argmin(-1)
     right = nearest == goal
     confusion = np.zeros((3, 3))
@@ -104,9 +109,8 @@ def agreement_by_distance(greedy: np.ndarray, expert: np.ndarray, obs: np.ndarra
         One ``{"bin": [lo, hi], "steps": k, "agreement": fraction or None}`` per bin.
     """
     num, steps = expert.shape
-    goal = obs[:, 0, 0, :3].argmax(-1)
-    offsets = obs[:, :steps, 1, 2:8].reshape(num, steps, 3, 2)
-    dist = np.linalg.norm(offsets[np.arange(num), :, goal], axis=-1)
+    goal, dist_all = goal_and_distances(obs)
+    dist = dist_all[np.arange(num), :steps, goal]
     rows = []
     for lo, hi in zip(DISTANCE_BINS[:-1], DISTANCE_BINS[1:], strict=True):
         sel = mask & (dist >= lo) & (dist < hi)
@@ -118,16 +122,12 @@ def agreement_by_distance(greedy: np.ndarray, expert: np.ndarray, obs: np.ndarra
 def greedy_policy(run: Path):
     """The run's policy with its discrete execution set to greedy (runs without that
     setting, such as the deterministic expert, as they are)."""
-    import importlib
+    from mafis_jax.policy import load_policy
 
-    from mafis_jax.policy import LOADERS
-
-    config = json.loads((run / "config.json").read_text())
-    algo_config = config.get("algo_config")
+    algo_config = json.loads((run / "config.json").read_text()).get("algo_config")
     if isinstance(algo_config, dict) and "discrete_execution" in algo_config:
-        config = {**config, "algo_config": {**algo_config, "discrete_execution": "greedy"}}
-    module_name, func_name = LOADERS[config["algo"]].split(":")
-    return getattr(importlib.import_module(module_name), func_name)(run, config)
+        return load_policy(run, {"algo_config": {**algo_config, "discrete_execution": "greedy"}})
+    return load_policy(run)
 
 
 def listener_actions_along(policy, obs, avail) -> np.ndarray:

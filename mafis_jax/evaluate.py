@@ -12,7 +12,6 @@ new file in the run directory named by its settings (:func:`eval_file_name`).
 
 from __future__ import annotations
 
-import importlib
 import json
 import os
 import tempfile
@@ -28,7 +27,7 @@ import tyro
 from envs import make
 from mafis_jax import checkpoint as ckpt
 from mafis_jax.errors import command, refuse_existing
-from mafis_jax.policy import LOADERS, load_policy
+from mafis_jax.policy import load_policy
 from mafis_jax.rollout import make_rollout
 from mafis_jax.runs import RunRecord
 
@@ -166,9 +165,7 @@ def evaluate_run(
 def _load_seed(run_dir: Path, config: dict, seed: int) -> Any:
     if seed == 0 and "policy_seed" not in config:
         return load_policy(run_dir)
-    module_name, func_name = LOADERS[config["algo"]].split(":")
-    loader = getattr(importlib.import_module(module_name), func_name)
-    return loader(run_dir, {**config, "policy_seed": seed})
+    return load_policy(run_dir, {"policy_seed": seed})
 
 
 @dataclass(frozen=True, kw_only=True)

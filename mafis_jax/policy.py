@@ -142,9 +142,13 @@ class Policy:
         return actions
 
 
-def load_policy(run_dir: str | Path) -> Policy:
+def load_policy(run_dir: str | Path, overrides: dict[str, Any] | None = None) -> Policy:
     """Open a run directory (MAFIS, BC or expert) as a decentralized :class:`Policy`.
 
+    Args:
+        run_dir: the run directory (its ``config.json`` names the algorithm).
+        overrides: top-level ``config.json`` entries replaced before the loader reads them,
+            e.g. ``{"policy_seed": 1}`` for another trained seed of the run.
     Raises:
         PolicyLoadError: missing directory or config.json, or an unknown ``algo``.
     """
@@ -152,7 +156,7 @@ def load_policy(run_dir: str | Path) -> Policy:
     config_path = run_dir / "config.json"
     if not config_path.is_file():
         raise PolicyLoadError(f"{run_dir}: not a run directory (no config.json)")
-    config = json.loads(config_path.read_text())
+    config = {**json.loads(config_path.read_text()), **(overrides or {})}
     algo = config.get("algo")
     if algo not in LOADERS:
         raise PolicyLoadError(
