@@ -184,8 +184,7 @@ class MaMuJoCoEnv(Environment):
         self.dt = float(base.opt.timestep * spec.frame_skip)
         self.num_substeps = spec.frame_skip * prof.substeps_per_frame
         self._fixed_iterations = prof.fixed_iterations
-        if prof.unroll not in physics.UNROLL_MODES:
-            raise ValueError(f"SolverProfile.unroll must be one of {physics.UNROLL_MODES}, got {prof.unroll!r}")
+        physics.check_unroll(prof.unroll, "SolverProfile.unroll")  # at construction, not at the first traced step
         self._unroll = prof.unroll
         self._main_body = (
             None

@@ -49,7 +49,7 @@ from mujoco.mjx._src import collision_driver, constraint, smooth
 from mujoco.mjx._src import forward as mjx_forward
 from mujoco.mjx._src import solver as mjx_solver
 
-__all__ = ["UNROLL_MODES", "c_contact_frames", "step", "substeps"]
+__all__ = ["UNROLL_MODES", "c_contact_frames", "check_unroll", "step", "substeps"]
 
 _LOCK = threading.RLock()
 _SCAN_LOOP = mjx_solver._while_loop_scan  # MJX's own, kept before any trace swaps it
@@ -166,14 +166,20 @@ def forward(m: mjx.Model, d: mjx.Data) -> mjx.Data:
 UNROLL_MODES = ("none", "solver", "step")
 
 
+def check_unroll(unroll: str, name: str = "unroll") -> None:
+    """Refuse an ``unroll`` mode that is not one of :data:`UNROLL_MODES` (``name``: the
+    setting as the caller knows it)."""
+    if unroll not in UNROLL_MODES:
+        raise ValueError(f"{name} must be one of {UNROLL_MODES}, got {unroll!r}")
+
+
 def substeps(
     m: mjx.Model, d: mjx.Data, num: int, fixed_iterations: bool = False, unroll: str = "none"
 ) -> mjx.Data:
     """``num`` substeps: a ``lax.fori_loop`` (a loop primitive: compile time is flat in
     ``num``) of :func:`step`, its solver loops traced in line under ``unroll="solver"``; or
     under ``unroll="step"`` ``num`` such substeps traced in line (module docstring)."""
-    if unroll not in UNROLL_MODES:
-        raise ValueError(f"unroll must be one of {UNROLL_MODES}, got {unroll!r}")
+    check_unroll(unroll)
     in_line = unroll != "none"
     if unroll == "step":
         for _ in range(num):
