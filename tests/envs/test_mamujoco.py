@@ -455,3 +455,13 @@ def test_fixed_and_unrolled_solver_loops_give_the_same_physics():
         assert loops == loops_left, (mode, loops)
     with pytest.raises(ValueError, match="unroll must be one of"):
         physics.substeps(m, d0, 2, unroll="everything")
+
+
+def test_an_unknown_unroll_mode_is_refused_when_the_env_is_built():
+    import dataclasses
+
+    cls = type(envs.make("mamujoco/ant_2x4"))
+    profile = dataclasses.replace(cls.spec.fast_profile, unroll="everything")
+    variant = type("BadUnroll", (cls,), {"spec": dataclasses.replace(cls.spec, fast_profile=profile)})
+    with pytest.raises(ValueError, match="SolverProfile.unroll must be one of"):
+        variant(profile="fast")
