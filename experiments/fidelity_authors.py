@@ -87,10 +87,14 @@ def load_rows(path: Path) -> list[dict]:
 
 
 def save_rows(path: Path, rows: list[dict], meta: dict) -> None:
+    """Write the rows with ``meta``; each row names its own machine, and the header lists them all
+    (rows come from several commands, on CPUs and on GPUs)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     rows = sorted(rows, key=lambda r: (r["task"], IMPLS.index(r["implementation"]), r["seed"]))
+    head = {k: v for k, v in meta.items() if k != "device"}
+    head["devices"] = sorted({r["device"] for r in rows if r.get("device")})
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps({**meta, "rows": rows}, indent=1) + "\n")
+    tmp.write_text(json.dumps({**head, "rows": rows}, indent=1) + "\n")
     tmp.replace(path)
 
 
