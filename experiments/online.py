@@ -73,6 +73,9 @@ class OnlineArgs(ExperimentArgs):
     """Override ``MafisConfig.truncation`` of the online runs."""
     chi2: float | None = None
     """Override ``MafisConfig.chi2`` of the online runs (the offline comparison keeps the preset's)."""
+    value_replay_weight: float | None = None
+    """Override ``MafisConfig.value_replay_weight`` of the online runs (discrete tasks): the
+    replay's share of the value term."""
     runs_dir: Path = Path("runs/online")
     """Where the all-seed online run directories go (and offline ones trained here, under offline/)."""
     offline_runs_dir: Path = Path("runs/table1")
@@ -259,8 +262,9 @@ def magail_rows(args: OnlineArgs, task, rows: list[dict], device: str) -> tuple[
 def main(argv: list[str] | None = None) -> int:
     args = tyro.cli(OnlineArgs, args=argv, prog="python -m experiments.online")
     if args.method == "magail":
-        moot = [f"--{k.replace('_', '-')}" for k in ("num_envs", "warmup_steps", "buffer_capacity", "truncation", "chi2")
-                if getattr(args, k) is not None] + (["--protocol"] if args.protocol != "mafisjax" else [])
+        fields = ("num_envs", "warmup_steps", "buffer_capacity", "truncation", "chi2", "value_replay_weight")
+        moot = [f"--{k.replace('_', '-')}" for k in fields if getattr(args, k) is not None] + (
+            ["--protocol"] if args.protocol != "mafisjax" else [])
         if moot:
             raise ValueError(f"{', '.join(moot)} set MAFIS's online loop and choices; MA-GAIL has its own "
                              f"(--magail-envs, --magail-steps, --magail-bc-steps)")
@@ -298,7 +302,8 @@ def main(argv: list[str] | None = None) -> int:
             continue
         expert, rand = task.expert.as_dict(), task.random.as_dict()
         over = {k: getattr(args, k) for k in ("num_envs", "warmup_steps", "buffer_capacity") if getattr(args, k) is not None}
-        algo_over = {k: getattr(args, k) for k in ("chi2", "truncation") if getattr(args, k) is not None}
+        algo_over = {k: getattr(args, k) for k in ("chi2", "truncation", "value_replay_weight")
+                     if getattr(args, k) is not None}
         trained = train_online(args.method, task, run_cfg, args.runs_dir, protocol=args.protocol, online=over,
                                algo_overrides=algo_over, restart_on_other_data=True, quiet=args.quiet,
                                time_limit_s=args.time_limit_s)

@@ -313,6 +313,12 @@ class MafisConfig:
     gamma (1 - terminated) V(s') over the batch that estimates the value term (expert
     offline; expert + replay online). 0 (default) is the paper's and the authors' loss;
     IQ-Learn's online setting is 1 / (4 * 0.5) = 0.5 (``losses.chi2_penalty``)."""
+    value_replay_weight: float | None = None
+    """Discrete, online: the replay's share w of the value term E_mu[V(s) - gamma (1 - term)
+    V(s')], as (1 - w) x its mean over the expert rows + w x its mean over the replay rows.
+    None (default): one mean over every valid step of both, the paper's and the authors' loss
+    (the replay's share is then its share of the batch's steps). w = 0 is the offline
+    objective on online data. No effect offline, where the expert batch is the whole mu."""
 
     def __post_init__(self):
         if self.alpha <= 0:
@@ -331,6 +337,8 @@ class MafisConfig:
             raise ValueError(f"MafisConfig.termination must be masked|absorbing, got {self.termination!r}")
         if self.chi2 < 0:
             raise ValueError(f"MafisConfig.chi2 must be >= 0, got {self.chi2}")
+        if self.value_replay_weight is not None and not 0.0 <= self.value_replay_weight <= 1.0:
+            raise ValueError(f"MafisConfig.value_replay_weight must be in [0, 1] or None, got {self.value_replay_weight}")
         if self.discrete_execution not in ("greedy", "sample"):
             raise ValueError(
                 f"MafisConfig.discrete_execution must be greedy|sample, got {self.discrete_execution!r}"

@@ -120,9 +120,17 @@ def implicit_reward(terms: SoftTerms, gamma: jax.Array | float) -> jax.Array:
 
 
 def soft_iq_loss(
-    expert: SoftTerms, mu: SoftTerms, gamma: jax.Array | float
+    expert: SoftTerms,
+    mu: SoftTerms,
+    gamma: jax.Array | float,
+    replay_weight: float | None = None,
+    num_expert: int | None = None,
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """-J = -(E_D[Q_tot - gamma (1 - term) V(s')] - E_mu[V(s) - gamma (1 - term) V(s')]).
+
+    E_mu is the masked mean over every row of ``mu``. With ``replay_weight`` w (online: the
+    first ``num_expert`` rows of ``mu`` are the expert's, the rest replay) it is instead
+    (1 - w) x the expert rows' masked mean + w x the replay rows' masked mean.
 
     Returns:
         (loss f32[], aux) with aux["expert_term"], aux["value_term"] (f32[]) and
@@ -130,9 +138,15 @@ def soft_iq_loss(
     """
     reward = implicit_reward(expert, gamma)
     expert_term = masked_mean(reward, expert.mask)
-    value_term = masked_mean(
-        mu.v - gamma * (1.0 - mu.terminated.astype(jnp.float32)) * mu.v_next, mu.mask
-    )
+    per_row = mu.v - gamma * (1.0 - mu.terminated.astype(jnp.float32)) * mu.v_next
+    if replay_weight is None:
+        value_term = masked_mean(per_row, mu.mask)
+    else:
+        if num_expert is None:
+            raise ValueError("soft_iq_loss: replay_weight needs num_expert (the expert rows of mu)")
+        value_term = (1.0 - replay_weight) * masked_mean(per_row[:num_expert], mu.mask[:num_expert]) + (
+            replay_weight * masked_mean(per_row[num_expert:], mu.mask[num_expert:])
+        )
     loss = value_term - expert_term
     return loss, {"expert_term": expert_term, "value_term": value_term, "implicit_reward": reward}
 

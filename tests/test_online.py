@@ -249,6 +249,20 @@ def test_value_term_is_over_the_expert_replay_mixture():
     np.testing.assert_allclose(as_terminal["loss"], by_hand["loss"], rtol=1e-6)
     assert int(ended.terminated.sum()) > int(replay.terminated.sum())  # some random episodes were truncated
     assert float(as_terminal["value_term"]) != float(only_r["value_term"])
+    # MafisConfig.value_replay_weight w: (1 - w) x the expert rows' value term + w x the replay rows'
+    for w in (0.0, 0.3, 1.0):
+        weighted = make_mafis(dataclasses.replace(cfg, value_replay_weight=w), spec)
+        _, got = jax.jit(weighted.update)(jax.random.key(4), state, expert, replay)
+        want = (1 - w) * only_e["value_term"] + w * only_r["value_term"]
+        np.testing.assert_allclose(got["value_term"], want, rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(got["loss"], want - only_e["expert_term"], rtol=1e-5, atol=1e-7)
+        _, offline = jax.jit(weighted.update)(jax.random.key(4), state, expert)  # offline: no effect
+        np.testing.assert_allclose(offline["loss"], only_e["loss"], rtol=1e-6)
+    with pytest.raises(ValueError, match="value_replay_weight must be in"):
+        dataclasses.replace(cfg, value_replay_weight=1.5)
+    c_cfg = _setup(True)[2]
+    with pytest.raises(ValueError, match="value_replay_weight applies to discrete actions only"):
+        make_mafis(dataclasses.replace(c_cfg, value_replay_weight=0.5), EnvSpec.from_env(Corridor(continuous=True)))
 
 
 def test_host_loop_resumes_online_runs_exactly_and_load_policy_opens_them(tmp_path):

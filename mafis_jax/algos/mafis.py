@@ -207,6 +207,9 @@ def make_mafis(cfg: MafisConfig, spec: EnvSpec) -> Algo:
     nets = make_networks(cfg.network, spec)
     tx = common.make_optimizer(cfg.lr, cfg.max_grad_norm)
     discrete = spec.is_discrete
+    if not discrete and cfg.value_replay_weight is not None:
+        raise ValueError("MafisConfig.value_replay_weight applies to discrete actions only; "
+                         "the continuous loss weights its value term by rows (losses.continuous_loss)")
     use_dropout = discrete and cfg.network.mixer_dropout > 0
 
     # ---- init / data -------------------------------------------------------------------
@@ -249,7 +252,8 @@ def make_mafis(cfg: MafisConfig, spec: EnvSpec) -> Algo:
             batch = batch.replace(terminated=batch.terminated | losses.last_step(batch.mask))
         terms, _, k = discrete_terms(net, norm, batch, hp.alpha, key if use_dropout else None)
         expert, mu = _split_terms(terms, num_expert)
-        loss, aux = losses.soft_iq_loss(expert, mu, hp.gamma)
+        w = cfg.value_replay_weight if num_expert is not None else None  # static; no effect offline
+        loss, aux = losses.soft_iq_loss(expert, mu, hp.gamma, w, num_expert)
         extra = {}
         if cfg.chi2:  # static: the default (0) traces the paper's loss unchanged
             extra["chi2"] = losses.chi2_penalty(mu, hp.gamma)
