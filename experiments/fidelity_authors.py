@@ -662,7 +662,8 @@ def main(argv=None) -> int:
 
                 traceback.print_exc()
                 log(f"{task} {impl}: failed (traceback above); continuing with the next implementation")
-            for s, r in results.items():
+            for s, r in results.items():  # a finished run supersedes this seed's earlier rows
+                rows = [x for x in rows if (x["task"], x["implementation"], x["seed"], x["shapes"]) != (task, impl, s, a.shapes)]
                 rows.append(dict(task=task, implementation=impl, seed=s, updates=a.updates, shapes=a.shapes,
                                  eval_episodes=a.eval_episodes, final_return=r["curve"][-1][1],
                                  **{**r, "device": r.get("device") or meta["device"]}))

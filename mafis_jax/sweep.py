@@ -51,7 +51,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mafis_jax import checkpoint as ckpt
-from mafis_jax.config import RunConfig
+from mafis_jax.config import PROTOCOLS, RunConfig, apply_protocol
 from mafis_jax.evaluate import EVAL_FILE
 from mafis_jax.experiment import Task, export_seed
 from mafis_jax.plotting import learning_curve
@@ -618,6 +618,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rows-per-program", type=int, default=None,
                    help="at most this many (grid point, seed) rows per vmapped program (default: all of a "
                    "static point's); smaller programs lose less to a time limit")
+    p.add_argument("--protocol", default="mafisjax", choices=PROTOCOLS,
+                   help="our choices, or the authors' code's (mafis_jax.config.apply_protocol), applied to "
+                   "the preset before the grid")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
     from mafis_jax.presets import task_name
@@ -626,10 +629,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.overwrite and out.exists():
         shutil.rmtree(out)
     task = prepare_task(args.task, args.data, profile=args.profile, cache_dir=out)
-    grid = parse_grid(args.grid, task.algo_cfg)
+    base = task.algo_cfg
+    if args.protocol != "mafisjax":
+        if args.method != "mafis":
+            p.error(f"--protocol {args.protocol} sets MAFIS's choices; --method {args.method} has its own")
+        base = apply_protocol(base, args.protocol, discrete=task.env.is_discrete)
+    grid = parse_grid(args.grid, base)
     run_cfg = budget(task, updates=args.updates, seeds=args.seeds, eval_every=args.eval_every,
                      curve_episodes=args.eval_episodes, final_episodes=args.final_episodes)
-    res = run_sweep(task, args.method, grid, out=out, run_cfg=run_cfg, quiet=args.quiet,
+    res = run_sweep(task, args.method, grid, out=out, run_cfg=run_cfg, algo_cfg=base, quiet=args.quiet,
                     rows_per_program=args.rows_per_program)
     for r in res.points:
         print(f"{r.point.name}: return {np.mean(r.returns):.2f} +- {np.std(r.returns):.2f} "

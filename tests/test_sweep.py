@@ -153,3 +153,19 @@ def test_policy_with_state_hparams_equals_the_config_policy():
     np.testing.assert_allclose(a, b, atol=1e-6)
     _, c = algo.policy_step(params, *args, hp=make_hparams(dataclasses.replace(cfg, alpha=5.0)))
     assert not np.allclose(a, c)
+
+
+def test_cli_protocol_sets_the_base_config(spread_data_file, tmp_path):
+    from mafis_jax import sweep
+
+    out = tmp_path / "sw"
+    args = ["--task", "mpe/simple_spread", "--data", str(spread_data_file), "--grid", "alpha=0.5", "--seeds", "1",
+            "--updates", "2", "--eval-every", "2", "--eval-episodes", "1", "--final-episodes", "1", "--out", str(out),
+            "--quiet"]
+    assert sweep.main([*args, "--protocol", "authors"]) == 0
+    net = json.loads((out / "sweep.json").read_text())["base_config"]["network"]
+    assert (net["agent_id"], net["normalize_obs"], net["dropout_masks"]) == (False, False, "independent")
+    saved = read_record(out / "runs" / "alpha=0.5" / "seed_0").algo_config
+    assert saved.discrete_execution == "sample" and saved.truncation == "terminal"
+    with pytest.raises(SystemExit):
+        sweep.main([*args, "--method", "bc", "--protocol", "authors"])
