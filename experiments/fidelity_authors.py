@@ -579,12 +579,15 @@ def plot(task: str, rows: list[dict], out: Path) -> None:
         if not rs:
             continue
         for key, style in (("curve", "-"),) + ((("curve_greedy", ":"),) if "curve_greedy" in rs[0] else ()):
-            xs = np.array([u for u, _ in rs[0][key]])
-            ys = np.array([[v for _, v in r[key]] for r in rs if len(r[key]) == len(xs)])
+            longest = max(rs, key=lambda r: len(r[key]))  # seeds with shorter curves are left out
+            xs = np.array([u for u, _ in longest[key]])
+            kept = [r for r in rs if len(r[key]) == len(xs)]
+            ys = np.array([[v for _, v in r[key]] for r in kept])
             m, sd = ys.mean(0), ys.std(0)
             lab = f"{impl} ({'greedy' if key == 'curve_greedy' else rs[0].get('execution_label', 'own rule')}, {len(ys)} seeds)"
-            if any(r.get("partial") for r in rs):
-                lab += f", stopped at {xs[-1]} of {rs[0]['planned_updates']} updates"
+            stopped = [r for r in kept if r.get("partial")]
+            if stopped:
+                lab += f", stopped at {xs[-1]} of {stopped[0]['planned_updates']} updates"
             ax.plot(xs, m, style, marker="o", ms=3, color=colors[impl], label=lab)
             if key == "curve":
                 ax.fill_between(xs, m - sd, m + sd, color=colors[impl], alpha=0.15)
