@@ -584,7 +584,7 @@ def plot(task: str, rows: list[dict], out: Path) -> None:
             kept = [r for r in rs if len(r[key]) == len(xs)]
             ys = np.array([[v for _, v in r[key]] for r in kept])
             m, sd = ys.mean(0), ys.std(0)
-            lab = f"{impl} ({'greedy' if key == 'curve_greedy' else rs[0].get('execution_label', 'own rule')}, {len(ys)} seeds)"
+            lab = f"{impl} ({'greedy' if key == 'curve_greedy' else rs[0].get('execution_label', 'own rule')}, {len(ys)} seed{'s' * (len(ys) != 1)})"
             stopped = [r for r in kept if r.get("partial")]
             if stopped:
                 lab += f", stopped at {xs[-1]} of {stopped[0]['planned_updates']} updates"
