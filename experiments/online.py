@@ -38,7 +38,13 @@ import tyro
 from mafis_jax import checkpoint as ckpt
 from mafis_jax.config import RunConfig, apply_protocol
 from mafis_jax.curves import online_run_dir, train_online
-from mafis_jax.experiment import ExperimentArgs, budget, export_seed, train_method
+from mafis_jax.experiment import (
+    ExperimentArgs,
+    budget,
+    checkpoints_dir_for,
+    export_seed,
+    train_method,
+)
 from mafis_jax.hardware import device_name
 from mafis_jax.logging import read_metrics
 from mafis_jax.plotting import Curve, final_point, learning_curve, plot_curves
@@ -82,8 +88,9 @@ class OnlineArgs(ExperimentArgs):
     """``experiments.table1``'s runs directory (its offline runs and cached data are reused)."""
     results_dir: Path = REPO / "experiments" / "results"
     """Where table1_online.{json,md} and table1_online_<task>.png go."""
-    checkpoints_dir: Path = REPO / "experiments" / "checkpoints"
-    """Where the seed-0 runs go (mafis_online/<task>/)."""
+    checkpoints_dir: Path | None = None
+    """Where the seed-0 runs go (mafis_online/<task>/; default:
+    ``mafis_jax.experiment.checkpoints_dir_for(results_dir)``)."""
     method: Literal["mafis", "mifq", "magail"] = "mafis"
     """The method trained online (and offline at equal updates; mifq: discrete tasks only;
     magail: online only, --updates counts its MAPPO iterations). Its rows and runs sit beside
@@ -268,6 +275,8 @@ def main(argv: list[str] | None = None) -> int:
         if moot:
             raise ValueError(f"{', '.join(moot)} set MAFIS's online loop and choices; MA-GAIL has its own "
                              f"(--magail-envs, --magail-steps, --magail-bc-steps)")
+    if args.checkpoints_dir is None:
+        args = dataclasses.replace(args, checkpoints_dir=checkpoints_dir_for(args.results_dir))
     if args.protocol != "mafisjax":
         sub = f"protocol_{args.protocol}"
         args = dataclasses.replace(args, results_dir=args.results_dir / sub, runs_dir=args.runs_dir / sub,

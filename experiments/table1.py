@@ -29,7 +29,7 @@ from typing import Literal
 import tyro
 
 from mafis_jax.config import apply_protocol
-from mafis_jax.experiment import ExperimentArgs, export_seed, train_method
+from mafis_jax.experiment import ExperimentArgs, checkpoints_dir_for, export_seed, train_method
 from mafis_jax.hardware import device_name
 from mafis_jax.plotting import Curve, final_point, learning_curve, plot_curves
 from mafis_jax.presets import DATA_DIR, task_name
@@ -60,8 +60,9 @@ class Table1Args(ExperimentArgs):
     """Where the all-seed run directories and cached scripted demonstrations go."""
     results_dir: Path = REPO / "experiments" / "results"
     """Where table1_offline.{json,csv,md} and table1_<task>.png go."""
-    checkpoints_dir: Path = REPO / "experiments" / "checkpoints"
-    """Where the seed-0 runs go (<method>_offline/<task>/)."""
+    checkpoints_dir: Path | None = None
+    """Where the seed-0 runs go (<method>_offline/<task>/; default:
+    ``mafis_jax.experiment.checkpoints_dir_for(results_dir)``)."""
     protocol: Literal["mafisjax", "authors"] = "mafisjax"
     """MAFIS's protocol (``mafis_jax.config.apply_protocol``; BC keeps its own). A non-default
     protocol writes under ``protocol_<name>/`` of the results, runs and checkpoints
@@ -248,6 +249,8 @@ def plot_task(task: str, run_dirs: dict[str, Path], expert: dict, rand: dict, pa
 
 def main(argv: list[str] | None = None) -> int:
     args = tyro.cli(Table1Args, args=argv, prog="python -m experiments.table1")
+    if args.checkpoints_dir is None:
+        args = dataclasses.replace(args, checkpoints_dir=checkpoints_dir_for(args.results_dir))
     if args.protocol != "mafisjax":
         sub = f"protocol_{args.protocol}"
         args = dataclasses.replace(args, results_dir=args.results_dir / sub, runs_dir=args.runs_dir / sub,

@@ -67,6 +67,7 @@ __all__ = [
     "restart_if_other_data",
     "train_method",
     "export_seed",
+    "checkpoints_dir_for",
 ]
 
 SCRIPTED_KEY = 10_000
@@ -74,6 +75,19 @@ SCRIPTED_KEY = 10_000
 RANDOM_KEY = 123
 SCRIPTED_FILE = "scripted_demos.h5"
 REPO_ROOT = DATA_DIR.parents[1]
+RESULTS_DIR = REPO_ROOT / "experiments" / "results"
+"""Where the committed results tables live."""
+CHECKPOINTS_DIR = REPO_ROOT / "experiments" / "checkpoints"
+"""Where the committed seed-0 runs behind those tables live."""
+
+
+def checkpoints_dir_for(results_dir: Path) -> Path:
+    """Where a results script puts its seed-0 runs: :data:`CHECKPOINTS_DIR` for the committed
+    :data:`RESULTS_DIR`, else ``results_dir/checkpoints``, so that a variant written to a results
+    directory of its own never replaces the committed runs."""
+    if Path(results_dir).resolve() == RESULTS_DIR.resolve():
+        return CHECKPOINTS_DIR
+    return Path(results_dir) / "checkpoints"
 
 
 @dataclass(frozen=True)

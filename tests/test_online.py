@@ -337,6 +337,11 @@ def test_online_script_skips_mamujoco_without_data(tmp_path, capsys):
     assert f"skipped: no {empty / 'mamujoco_walker2d_2x3.h5'}" in capsys.readouterr().out
     assert json.loads((tmp_path / "table1_online.json").read_text())["rows"] == []
     assert "walker2d_2x3 | skipped" in (tmp_path / "table1_online.md").read_text()
+    # a results directory of its own keeps its seed-0 runs beside it, not in the committed ones
+    from mafis_jax.experiment import CHECKPOINTS_DIR, RESULTS_DIR, checkpoints_dir_for
+
+    assert checkpoints_dir_for(tmp_path) == tmp_path / "checkpoints"
+    assert checkpoints_dir_for(RESULTS_DIR) == CHECKPOINTS_DIR == online.REPO / "experiments" / "checkpoints"
 
 
 def test_checkpoint_keeps_zero_size_leaves(tmp_path):
