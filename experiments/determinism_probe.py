@@ -112,12 +112,11 @@ def main(argv: list[str] | None = None) -> int:
     out = a.out or RESULTS / f"determinism_{task_name(a.task)}_{backend}.json"
     work = a.work_dir / task_name(a.task)
     plan: list[tuple[str, int, int, str]] = []  # (variant, repeat, seeds, xla flags)
-    for v in a.variants:
+    for v in ("default", *(v for v in a.variants if v != "default")):  # default first: wider's reference
         n = 1 if v == "wider" else a.repeats
         flags = "--xla_gpu_deterministic_ops=true" if v == "deterministic" else ""
-        plan += [(v, r, a.wider_seeds if v == "wider" else a.seeds, flags) for r in range(n)]
-    if plan[0][:2] != ("default", 0):
-        plan.insert(0, ("default", 0, a.seeds, ""))
+        plan += [(v, r, a.wider_seeds if v == "wider" else a.seeds, flags)
+                 for r in range(n if v in a.variants else 1)]
 
     rows, refs = [], {}
     for i, (v, r, seeds, flags) in enumerate(plan):

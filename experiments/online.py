@@ -39,6 +39,7 @@ from mafis_jax import checkpoint as ckpt
 from mafis_jax.config import RunConfig, apply_protocol
 from mafis_jax.curves import online_run_dir, train_online
 from mafis_jax.experiment import (
+    RESULTS_DIR,
     ExperimentArgs,
     budget,
     checkpoints_dir_for,
@@ -86,7 +87,7 @@ class OnlineArgs(ExperimentArgs):
     """Where the all-seed online run directories go (and offline ones trained here, under offline/)."""
     offline_runs_dir: Path = Path("runs/table1")
     """``experiments.table1``'s runs directory (its offline runs and cached data are reused)."""
-    results_dir: Path = REPO / "experiments" / "results"
+    results_dir: Path = RESULTS_DIR
     """Where table1_online.{json,md} and table1_online_<task>.png go."""
     checkpoints_dir: Path | None = None
     """Where the seed-0 runs go (mafis_online/<task>/; default:

@@ -29,7 +29,13 @@ from typing import Literal
 import tyro
 
 from mafis_jax.config import apply_protocol
-from mafis_jax.experiment import ExperimentArgs, checkpoints_dir_for, export_seed, train_method
+from mafis_jax.experiment import (
+    RESULTS_DIR,
+    ExperimentArgs,
+    checkpoints_dir_for,
+    export_seed,
+    train_method,
+)
 from mafis_jax.hardware import device_name
 from mafis_jax.plotting import Curve, final_point, learning_curve, plot_curves
 from mafis_jax.presets import DATA_DIR, task_name
@@ -58,7 +64,7 @@ class Table1Args(ExperimentArgs):
     """Imitation methods (mafis, bc, mifq; mifq runs on the discrete tasks only)."""
     runs_dir: Path = Path("runs/table1")
     """Where the all-seed run directories and cached scripted demonstrations go."""
-    results_dir: Path = REPO / "experiments" / "results"
+    results_dir: Path = RESULTS_DIR
     """Where table1_offline.{json,csv,md} and table1_<task>.png go."""
     checkpoints_dir: Path | None = None
     """Where the seed-0 runs go (<method>_offline/<task>/; default:

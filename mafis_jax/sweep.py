@@ -625,14 +625,14 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     from mafis_jax.presets import task_name
 
+    if args.protocol != "mafisjax" and args.method != "mafis":
+        p.error(f"--protocol {args.protocol} sets MAFIS's choices; --method {args.method} has its own")
     out = Path(args.out or f"runs/sweep_{args.method}_{task_name(args.task)}")
     if args.overwrite and out.exists():
         shutil.rmtree(out)
     task = prepare_task(args.task, args.data, profile=args.profile, cache_dir=out)
     base = task.algo_cfg
     if args.protocol != "mafisjax":
-        if args.method != "mafis":
-            p.error(f"--protocol {args.protocol} sets MAFIS's choices; --method {args.method} has its own")
         base = apply_protocol(base, args.protocol, discrete=task.env.is_discrete)
     grid = parse_grid(args.grid, base)
     run_cfg = budget(task, updates=args.updates, seeds=args.seeds, eval_every=args.eval_every,
