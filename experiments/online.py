@@ -363,6 +363,8 @@ def main(argv: list[str] | None = None) -> int:
                 offline_at_equal_updates=offline_by_episodes.get(row["episodes"], offline),
                 paper_online_return24=PAPER_TABLE1[task_id]["online"], **algo_over,
             )
+            if trained.start_update and trained.seconds:  # resumed: the time covers this call only
+                row["train_seconds_from_update"] = trained.start_update
             if trained.seconds == 0 and old_seconds.get(row["episodes"]) is not None:
                 row["train_seconds"] = old_seconds[row["episodes"]]  # already trained: keep its time
         rows = merge_rows(json_path, new, task=task_id, method=args.method)

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from mafis_jax.config import RunConfig
+from mafis_jax.plotting import seeds_label
 
 __all__ = ["online_run_dir", "train_online", "read_curve", "plot_curves", "curve_summary"]
 
@@ -125,7 +126,7 @@ def plot_curves(path: Path, title: str, curves: dict[str, tuple[np.ndarray, np.n
         if not len(steps):
             continue
         mean, std = np.nanmean(values, 1), np.nanstd(values, 1)
-        (line,) = ax.plot(steps, mean, marker="o", ms=3, label=f"{label} ({values.shape[1]} seeds)")
+        (line,) = ax.plot(steps, mean, marker="o", ms=3, label=f"{label} ({seeds_label(values.shape[1])})")
         ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
     for label, y in (hlines or {}).items():
         ax.axhline(y, ls="--", lw=1.2, color="k" if label.lower().startswith("expert") else "gray", label=label)

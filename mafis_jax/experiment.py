@@ -148,6 +148,8 @@ class Trained:
     run_dir: Path
     seconds: float
     """Wall-clock seconds of this call's training (0 when the run was already finished)."""
+    start_update: int = 0
+    """The update this call resumed from: ``seconds`` covers ``start_update`` to the end."""
 
     @property
     def finished(self) -> bool:
@@ -447,13 +449,14 @@ def train_method(
         program = make_program(cfg, task.env)
     elif online is not None:
         program = online_program(algo, make_explore_step(method, cfg, spec), task.env, online)
-    done_before = ckpt.latest_step(run_dir) == run_cfg.num_updates
+    start_update = ckpt.latest_step(run_dir) or 0
+    done_before = start_update == run_cfg.num_updates
     t0 = time.time()
     result = run_training(run_cfg, algo, task.demos, run_dir, config=record, env=task.env,
                           quiet=quiet, print_fn=say, time_limit_s=time_limit_s, program=program)
     seconds = 0.0 if done_before else time.time() - t0
     return Trained(result=result, algo=algo, algo_cfg=cfg, record=read_record(run_dir),
-                   run_dir=run_dir, seconds=seconds)
+                   run_dir=run_dir, seconds=seconds, start_update=start_update)
 
 
 def export_seed(

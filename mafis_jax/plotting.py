@@ -75,12 +75,17 @@ def final_point(run_dir: str | Path) -> tuple[int, float, float, int] | None:
     return int(d["step"]), float(r.mean()), float(r.std()), int(d["episodes_per_seed"])
 
 
+def seeds_label(n: int) -> str:
+    """"1 seed" / "n seeds", for legends."""
+    return f"{n} seed" if n == 1 else f"{n} seeds"
+
+
 def _draw(ax, curve: Curve, scale: float) -> None:
     color = None
     if len(curve.x) and curve.values.ndim == 2:
         x = np.asarray(curve.x) * scale
         mean, std = np.nanmean(curve.values, 1), np.nanstd(curve.values, 1)
-        (line,) = ax.plot(x, mean, marker="o", ms=3, label=f"{curve.label} ({curve.values.shape[1]} seeds)")
+        (line,) = ax.plot(x, mean, marker="o", ms=3, label=f"{curve.label} ({seeds_label(curve.values.shape[1])})")
         ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
         color = line.get_color()
     elif len(curve.x):
