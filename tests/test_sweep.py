@@ -169,3 +169,17 @@ def test_cli_protocol_sets_the_base_config(spread_data_file, tmp_path):
     assert saved.discrete_execution == "sample" and saved.truncation == "terminal"
     with pytest.raises(SystemExit):
         sweep.main([*args, "--method", "bc", "--protocol", "authors"])
+
+
+def test_train_method_says_where_a_resumed_call_started(task, tmp_path):
+    """``Trained.start_update``: a call stopped by its time limit and the call that resumes it
+    each say which update their ``seconds`` start from; a finished run trains nothing."""
+    run = dataclasses.replace(RUN, num_updates=2, updates_per_chunk=1, num_seeds=1, eval_every=0,
+                              eval_episodes=0, final_eval_episodes=1)
+    go = dict(run_dir=tmp_path / "r", run_cfg=run, algo_cfg=SMALL, quiet=True, say=lambda s: None)
+    first = train_method(task, "mafis", time_limit_s=0.0, **go)
+    assert not first.finished and first.start_update == 0 and first.seconds > 0
+    second = train_method(task, "mafis", **go)
+    assert second.finished and second.start_update == 1 and second.seconds > 0
+    again = train_method(task, "mafis", **go)
+    assert again.start_update == 2 and again.seconds == 0
