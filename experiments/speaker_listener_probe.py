@@ -23,6 +23,11 @@ with the run's own execution rule and records, in
   rollouts above, against the expert policy's action there (``--expert``, deterministic,
   its recurrent state carried along the same observations): whether the policy does what the
   expert would do where the demonstrations never went.
+* ``implicit_reward_by_goal_distance`` (MAFIS runs): the learned reward
+  r = Q_tot(s, a) - gamma (1 - term) V(s') split into each agent's share (:func:`agent_rewards`),
+  its mean per distance bin beside the env reward's, and its correlation with the env reward,
+  on the demonstrations and on the policy's own rollouts: which agent's reward ranks the
+  steps against the env's, and where.
 
     python -m experiments.speaker_listener_probe experiments/checkpoints/protocol_authors/mafis_online/mpe_simple_speaker_listener experiments/checkpoints/bc_offline/mpe_simple_speaker_listener experiments/experts/mpe_simple_speaker_listener
 """
@@ -119,6 +124,66 @@ def agreement_by_distance(greedy: np.ndarray, expert: np.ndarray, obs: np.ndarra
     return rows
 
 
+def agent_rewards(run: Path, policy, episodes) -> np.ndarray:
+    """f32[E, T, n]: each agent's share of a MAFIS run's implicit reward on ``episodes``
+    (``policy``: ``load_policy(run)``).
+
+    r_i = k_i(s) Q_i(tau_i, a_i) - gamma (1 - term) V_i(s'), with V_i = alpha logsumexp_a
+    (k_i(s') Q_i(tau_i', a) / alpha); their sum over agents is r = Q_tot(s, a) - gamma (1 - term)
+    V(s'), the reward the soft-IQ objective implies (V factorizes per agent, Eq. 7). The run's
+    networks read ``episodes`` (a Demonstrations: obs f32[E, T+1, n, o], global_state,
+    actions i32[E, T, n], avail_actions, terminated, mask) with the recurrent state carried
+    along their observations; with the run's ``truncation`` "terminal" an episode's last step
+    counts as a termination, as in its loss.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from mafis_jax import losses
+    from mafis_jax.config import config_from_dict
+    from mafis_jax.networks import make_networks
+    from mafis_jax.types import EnvSpec
+
+    cfg = config_from_dict(policy.info["config"])
+    spec = EnvSpec.from_dict(json.loads((Path(run) / "config.json").read_text())["spec"])
+    nets = make_networks(cfg.network, spec)
+    net, norm = policy.params.net, policy.params.norm
+    q = nets.agent_q_sequence(net, norm, jnp.asarray(episodes.obs))  # [E, T+1, n, A]
+    k = nets.mixer(net, norm, jnp.asarray(episodes.global_state))  # [E, T+1, n]
+    x = k[..., None] * q / cfg.alpha
+    if episodes.avail_actions is not None:
+        x = jnp.where(jnp.asarray(episodes.avail_actions), x, -jnp.inf)
+    v = cfg.alpha * jax.nn.logsumexp(x, axis=-1)  # V_i [E, T+1, n]
+    actions = jnp.asarray(episodes.actions)
+    q_taken = jnp.take_along_axis(q[:, :-1], actions[..., None], axis=-1)[..., 0]
+    mask = jnp.asarray(episodes.mask)
+    term = jnp.asarray(episodes.terminated)
+    if cfg.truncation == "terminal":
+        term = term | losses.last_step(mask)
+    keep = 1.0 - term.astype(jnp.float32)
+    return np.asarray(k[:, :-1] * q_taken - cfg.gamma * keep[..., None] * v[:, 1:])
+
+
+def reward_by_distance(rewards: np.ndarray, env_rewards: np.ndarray, obs: np.ndarray, mask: np.ndarray) -> dict:
+    """Per-agent learned rewards f32[E, T, n] against the env's f32[E, T] on the same steps,
+    binned by the listener's distance to the goal (obs f32[E, T+1, 2, 11], mask bool[E, T]):
+    ``{"corr": [speaker, listener, sum], "bins": [{"bin", "steps", "env", "speaker",
+    "listener"}]}`` (means over the bin's steps)."""
+    steps = rewards.shape[1]
+    goal, dist_all = goal_and_distances(obs)
+    dist = dist_all[np.arange(len(goal)), :steps, goal]
+    m = mask.astype(bool)
+    parts = [rewards[..., 0], rewards[..., 1], rewards.sum(-1)]
+    corr = [float(np.corrcoef(p[m], env_rewards[m])[0, 1]) for p in parts]
+    bins = []
+    for lo, hi in zip(DISTANCE_BINS[:-1], DISTANCE_BINS[1:], strict=True):
+        sel = m & (dist >= lo) & (dist < hi)
+        means = {name: float(a[sel].mean()) if sel.any() else None
+                 for name, a in (("env", env_rewards), ("speaker", parts[0]), ("listener", parts[1]))}
+        bins.append({"bin": [lo, None if np.isinf(hi) else hi], "steps": int(sel.sum()), **means})
+    return {"corr": corr, "bins": bins}
+
+
 def greedy_policy(run: Path):
     """The run's policy with its discrete execution set to greedy (runs without that
     setting, such as the deterministic expert, as they are)."""
@@ -177,6 +242,12 @@ def main(argv: list[str] | None = None) -> int:
             labels = listener_actions_along(expert, rolled.obs, rolled.avail_actions)
             row["own_states_agreement_by_goal_distance"] = agreement_by_distance(
                 mine, labels, np.asarray(rolled.obs), np.asarray(rolled.mask))
+        if policy.info.get("algo") == "mafis":
+            row["implicit_reward_by_goal_distance"] = {
+                name: reward_by_distance(agent_rewards(run, policy, eps), np.asarray(eps.rewards).mean(-1),
+                                         np.asarray(eps.obs), np.asarray(eps.mask))
+                for name, eps in (("demonstrations", demos), ("own_rollouts", rolled))
+            }
         print(f"{run}: return {row['return_mean']:.2f}, ends nearest the goal {row['ends_nearest_goal']:.3f}, "
               f"median distance when right {row['dist_to_goal_when_right']:.3f}")
         rows.append(row)
