@@ -25,7 +25,6 @@ Outputs: ``experiments/results/table1_online.{json,md}`` (rows keyed by task and
 
 from __future__ import annotations
 
-import dataclasses
 import statistics
 import sys
 from dataclasses import dataclass
@@ -42,8 +41,8 @@ from mafis_jax.experiment import (
     RESULTS_DIR,
     ExperimentArgs,
     budget,
-    checkpoints_dir_for,
     export_seed,
+    resolve_output_dirs,
     train_method,
 )
 from mafis_jax.hardware import device_name
@@ -276,13 +275,7 @@ def main(argv: list[str] | None = None) -> int:
         if moot:
             raise ValueError(f"{', '.join(moot)} set MAFIS's online loop and choices; MA-GAIL has its own "
                              f"(--magail-envs, --magail-steps, --magail-bc-steps)")
-    if args.checkpoints_dir is None:
-        args = dataclasses.replace(args, checkpoints_dir=checkpoints_dir_for(args.results_dir))
-    if args.protocol != "mafisjax":
-        sub = f"protocol_{args.protocol}"
-        args = dataclasses.replace(args, results_dir=args.results_dir / sub, runs_dir=args.runs_dir / sub,
-                                   offline_runs_dir=args.offline_runs_dir / sub,
-                                   checkpoints_dir=args.checkpoints_dir / sub)
+    args = resolve_output_dirs(args, extra=("offline_runs_dir",))
     device = device_name()
     json_path = args.results_dir / "table1_online.json"
     rows = read_rows(json_path)

@@ -18,7 +18,6 @@ Budgets and commands behind the committed rows: ``experiments/README.md``.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import sys
 import time
@@ -32,8 +31,8 @@ from mafis_jax.config import apply_protocol
 from mafis_jax.experiment import (
     RESULTS_DIR,
     ExperimentArgs,
-    checkpoints_dir_for,
     export_seed,
+    resolve_output_dirs,
     train_method,
 )
 from mafis_jax.hardware import device_name
@@ -255,12 +254,7 @@ def plot_task(task: str, run_dirs: dict[str, Path], expert: dict, rand: dict, pa
 
 def main(argv: list[str] | None = None) -> int:
     args = tyro.cli(Table1Args, args=argv, prog="python -m experiments.table1")
-    if args.checkpoints_dir is None:
-        args = dataclasses.replace(args, checkpoints_dir=checkpoints_dir_for(args.results_dir))
-    if args.protocol != "mafisjax":
-        sub = f"protocol_{args.protocol}"
-        args = dataclasses.replace(args, results_dir=args.results_dir / sub, runs_dir=args.runs_dir / sub,
-                                   checkpoints_dir=args.checkpoints_dir / sub)
+    args = resolve_output_dirs(args)
     deadline = None if args.time_limit_s is None else time.time() + args.time_limit_s
     device = device_name()
     json_path = args.results_dir / "table1_offline.json"

@@ -68,6 +68,7 @@ __all__ = [
     "train_method",
     "export_seed",
     "checkpoints_dir_for",
+    "resolve_output_dirs",
 ]
 
 SCRIPTED_KEY = 10_000
@@ -88,6 +89,23 @@ def checkpoints_dir_for(results_dir: Path) -> Path:
     if Path(results_dir).resolve() == RESULTS_DIR.resolve():
         return CHECKPOINTS_DIR
     return Path(results_dir) / "checkpoints"
+
+
+def resolve_output_dirs(args, extra: tuple[str, ...] = ()):
+    """A results script's options with its output directories settled: ``checkpoints_dir``
+    None becomes :func:`checkpoints_dir_for` ``(results_dir)``, and a non-default ``protocol``
+    moves ``results_dir``, ``runs_dir``, ``checkpoints_dir`` and the fields named in ``extra``
+    under ``protocol_<name>/``, so each protocol's tables and runs sit apart.
+
+    ``args``: a frozen dataclass with those fields (e.g. ``experiments.table1.Table1Args``).
+    """
+    if args.checkpoints_dir is None:
+        args = dataclasses.replace(args, checkpoints_dir=checkpoints_dir_for(args.results_dir))
+    if args.protocol != "mafisjax":
+        sub = f"protocol_{args.protocol}"
+        names = ("results_dir", "runs_dir", "checkpoints_dir", *extra)
+        args = dataclasses.replace(args, **{n: getattr(args, n) / sub for n in names})
+    return args
 
 
 @dataclass(frozen=True)
