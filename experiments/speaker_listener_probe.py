@@ -136,7 +136,6 @@ def agent_rewards(run: Path, policy, episodes) -> np.ndarray:
     along their observations; with the run's ``truncation`` "terminal" an episode's last step
     counts as a termination, as in its loss.
     """
-    import jax
     import jax.numpy as jnp
 
     from mafis_jax import losses
@@ -150,10 +149,8 @@ def agent_rewards(run: Path, policy, episodes) -> np.ndarray:
     net, norm = policy.params.net, policy.params.norm
     q = nets.agent_q_sequence(net, norm, jnp.asarray(episodes.obs))  # [E, T+1, n, A]
     k = nets.mixer(net, norm, jnp.asarray(episodes.global_state))  # [E, T+1, n]
-    x = k[..., None] * q / cfg.alpha
-    if episodes.avail_actions is not None:
-        x = jnp.where(jnp.asarray(episodes.avail_actions), x, -jnp.inf)
-    v = cfg.alpha * jax.nn.logsumexp(x, axis=-1)  # V_i [E, T+1, n]
+    avail = None if episodes.avail_actions is None else jnp.asarray(episodes.avail_actions)
+    v = losses.factorized_soft_value_terms(q, k, cfg.alpha, avail)  # V_i [E, T+1, n]
     actions = jnp.asarray(episodes.actions)
     q_taken = jnp.take_along_axis(q[:, :-1], actions[..., None], axis=-1)[..., 0]
     mask = jnp.asarray(episodes.mask)

@@ -44,6 +44,7 @@ from flax import struct
 
 __all__ = [
     "factorized_soft_value",
+    "factorized_soft_value_terms",
     "mix",
     "SoftTerms",
     "implicit_reward",
@@ -74,6 +75,18 @@ def masked_mean(x: jax.Array, mask: jax.Array | None) -> jax.Array:
     return jnp.sum(x * m) / jnp.maximum(jnp.sum(m), 1.0)
 
 
+def factorized_soft_value_terms(
+    q: jax.Array, k: jax.Array, alpha: jax.Array | float, avail_actions: jax.Array | None = None
+) -> jax.Array:
+    """Each agent's term of the factorized soft value: V_i = alpha * logsumexp_{a available}
+    (k_i Q_i(a) / alpha), f32[..., n] (shapes and padding as :func:`factorized_soft_value`)."""
+    x = k[..., None] * q / alpha
+    if avail_actions is not None:
+        avail = jnp.logical_or(avail_actions, ~jnp.any(avail_actions, axis=-1, keepdims=True))
+        x = jnp.where(avail, x, -jnp.inf)
+    return alpha * jax.nn.logsumexp(x, axis=-1)
+
+
 def factorized_soft_value(
     q: jax.Array, k: jax.Array, alpha: jax.Array | float, avail_actions: jax.Array | None = None
 ) -> jax.Array:
@@ -91,11 +104,7 @@ def factorized_soft_value(
     Returns:
         f32[...].
     """
-    x = k[..., None] * q / alpha
-    if avail_actions is not None:
-        avail = jnp.logical_or(avail_actions, ~jnp.any(avail_actions, axis=-1, keepdims=True))
-        x = jnp.where(avail, x, -jnp.inf)
-    return alpha * jnp.sum(jax.nn.logsumexp(x, axis=-1), axis=-1)
+    return jnp.sum(factorized_soft_value_terms(q, k, alpha, avail_actions), axis=-1)
 
 
 def mix(q_taken: jax.Array, k: jax.Array) -> jax.Array:
