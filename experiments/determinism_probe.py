@@ -38,10 +38,10 @@ import numpy as np
 import tyro
 
 from mafis_jax.checkpoint import restore_checkpoint
+from mafis_jax.experiment import RESULTS_DIR
 from mafis_jax.presets import task_name
 from mafis_jax.results import write_results
 
-RESULTS = Path(__file__).resolve().parent / "results"
 Variant = Literal["default", "deterministic", "wider"]
 
 
@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.wider_seeds <= a.seeds:
         raise SystemExit(f"--wider-seeds ({a.wider_seeds}) must exceed --seeds ({a.seeds})")
     backend = jax.default_backend()
-    out = a.out or RESULTS / f"determinism_{task_name(a.task)}_{backend}.json"
+    out = a.out or RESULTS_DIR / f"determinism_{task_name(a.task)}_{backend}.json"
     work = a.work_dir / task_name(a.task)
     plan: list[tuple[str, int, int, str]] = []  # (variant, repeat, seeds, xla flags)
     for v in ("default", *(v for v in a.variants if v != "default")):  # default first: wider's reference
