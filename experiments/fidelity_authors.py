@@ -572,6 +572,8 @@ def plot(task: str, rows: list[dict], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from mafis_jax.plotting import seeds_label
+
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     colors = {"authors": "tab:red", "ours_authors_protocol": "tab:blue", "ours_default": "tab:green"}
     for impl in IMPLS:
@@ -584,7 +586,7 @@ def plot(task: str, rows: list[dict], out: Path) -> None:
             kept = [r for r in rs if len(r[key]) == len(xs)]
             ys = np.array([[v for _, v in r[key]] for r in kept])
             m, sd = ys.mean(0), ys.std(0)
-            lab = f"{impl} ({'greedy' if key == 'curve_greedy' else rs[0].get('execution_label', 'own rule')}, {len(ys)} seed{'s' * (len(ys) != 1)})"
+            lab = f"{impl} ({'greedy' if key == 'curve_greedy' else rs[0].get('execution_label', 'own rule')}, {seeds_label(len(ys))})"
             stopped = [r for r in kept if r.get("partial")]
             if stopped:
                 lab += f", stopped at {xs[-1]} of {stopped[0]['planned_updates']} updates"
