@@ -103,6 +103,17 @@ def diagnose(obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> dict:
     }
 
 
+def distance_bins(obs: np.ndarray, mask: np.ndarray):
+    """``(bin label [lo, hi or None], bool[E, T] its real steps)`` per :data:`DISTANCE_BINS`
+    bin of the listener's distance to the goal, from observations f32[E, T+1, 2, 11] and
+    ``mask`` bool[E, T]."""
+    num, steps = mask.shape
+    goal, dist_all = goal_and_distances(obs)
+    dist = dist_all[np.arange(num), :steps, goal]
+    for lo, hi in zip(DISTANCE_BINS[:-1], DISTANCE_BINS[1:], strict=True):
+        yield [lo, None if np.isinf(hi) else hi], mask & (dist >= lo) & (dist < hi)
+
+
 def agreement_by_distance(greedy: np.ndarray, expert: np.ndarray, obs: np.ndarray, mask: np.ndarray) -> list:
     """Listener agreement with the expert per distance bin.
 
@@ -113,15 +124,9 @@ def agreement_by_distance(greedy: np.ndarray, expert: np.ndarray, obs: np.ndarra
     Returns:
         One ``{"bin": [lo, hi], "steps": k, "agreement": fraction or None}`` per bin.
     """
-    num, steps = expert.shape
-    goal, dist_all = goal_and_distances(obs)
-    dist = dist_all[np.arange(num), :steps, goal]
-    rows = []
-    for lo, hi in zip(DISTANCE_BINS[:-1], DISTANCE_BINS[1:], strict=True):
-        sel = mask & (dist >= lo) & (dist < hi)
-        rows.append({"bin": [lo, None if np.isinf(hi) else hi], "steps": int(sel.sum()),
-                     "agreement": float((greedy[sel] == expert[sel]).mean()) if sel.any() else None})
-    return rows
+    return [{"bin": label, "steps": int(sel.sum()),
+             "agreement": float((greedy[sel] == expert[sel]).mean()) if sel.any() else None}
+            for label, sel in distance_bins(obs, np.asarray(mask, bool))]
 
 
 def agent_rewards(run: Path, policy, episodes) -> np.ndarray:
@@ -166,18 +171,13 @@ def reward_by_distance(rewards: np.ndarray, env_rewards: np.ndarray, obs: np.nda
     binned by the listener's distance to the goal (obs f32[E, T+1, 2, 11], mask bool[E, T]):
     ``{"corr": [speaker, listener, sum], "bins": [{"bin", "steps", "env", "speaker",
     "listener"}]}`` (means over the bin's steps)."""
-    steps = rewards.shape[1]
-    goal, dist_all = goal_and_distances(obs)
-    dist = dist_all[np.arange(len(goal)), :steps, goal]
     m = mask.astype(bool)
     parts = [rewards[..., 0], rewards[..., 1], rewards.sum(-1)]
     corr = [float(np.corrcoef(p[m], env_rewards[m])[0, 1]) for p in parts]
-    bins = []
-    for lo, hi in zip(DISTANCE_BINS[:-1], DISTANCE_BINS[1:], strict=True):
-        sel = m & (dist >= lo) & (dist < hi)
-        means = {name: float(a[sel].mean()) if sel.any() else None
-                 for name, a in (("env", env_rewards), ("speaker", parts[0]), ("listener", parts[1]))}
-        bins.append({"bin": [lo, None if np.isinf(hi) else hi], "steps": int(sel.sum()), **means})
+    named = (("env", env_rewards), ("speaker", parts[0]), ("listener", parts[1]))
+    bins = [{"bin": label, "steps": int(sel.sum()),
+             **{name: float(a[sel].mean()) if sel.any() else None for name, a in named}}
+            for label, sel in distance_bins(obs, m)]
     return {"corr": corr, "bins": bins}
 
 
